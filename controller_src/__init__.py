@@ -1,0 +1,1 @@
+"""Sources of the controller-side FMUs (NoiseSource, KalmanEstimator, LqrGain): plain modules and thin FMI adapters."""

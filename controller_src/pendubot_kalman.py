@@ -1,0 +1,124 @@
+"""Discrete linear Kalman filter about an operating point. Standard library only (runs in the KalmanEstimator FMU).
+
+Model (11) of the paper:  x(k+1) = Ad x(k) + Bd u(k) + w(k),  y(k) = C x(k) + v(k),  E[w w'] = Qn, E[v v'] = Rn,
+with x = [q1 - q1_op, qd1, q2 - q2_op, qd2] and y = [q1 - q1_op, q2 - q2_op] (C selects x1 and x3).
+
+The filter holds the a-priori estimate x(k|k-1) and covariance P(k|k-1). At communication point k:
+    measurement update (uses y_k):  M_k = P C' (C P C' + Rn)^-1,  x(k|k) = x(k|k-1) + M_k (y_k - C x(k|k-1))
+    time update (uses u_k):         x(k+1|k) = Ad x(k|k) + Bd u_k,  P(k+1|k) = Ad P(k|k) Ad' + Qn
+with P(k|k) in Joseph form, valid for any gain. Gain modes: "steady" uses a fixed M (designed offline, e.g. from
+python-control's dlqe), "time_varying" uses M_k from the recursion above, which is the paper's (15)-(16) with the
+misprint in (16) corrected (R^-1 there must be (C P C' + R)^-1). The paper's predictor gain is L_k = Ad M_k.
+Output forms: "filter" gives x(k|k) (depends on y_k); "predictor" gives x(k|k-1) (depends on no current input).
+"""
+import math
+
+C_SELECT = ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
+FORMS = ("filter", "predictor")
+GAIN_MODES = ("steady", "time_varying")
+
+
+def matmul(a, b):
+    bt = list(zip(*b))
+    return [[sum(x * y for x, y in zip(row, col)) for col in bt] for row in a]
+
+
+def transpose(a):
+    return [list(col) for col in zip(*a)]
+
+
+def matadd(a, b):
+    return [[x + y for x, y in zip(ra, rb)] for ra, rb in zip(a, b)]
+
+
+def inverse_2x2(a):
+    det = a[0][0] * a[1][1] - a[0][1] * a[1][0]
+    return [[a[1][1] / det, -a[0][1] / det], [-a[1][0] / det, a[0][0] / det]]
+
+
+def identity(n):
+    return [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+
+
+def is_positive_definite(a):
+    """Cholesky test; a must be symmetric."""
+    n = len(a)
+    low = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
+            if i == j:
+                if not s > 0.0:
+                    return False
+                low[i][i] = math.sqrt(s)
+            else:
+                low[i][j] = s / low[j][j]
+    return True
+
+
+def covariance_problems(name, a, allow_semidefinite=False):
+    """Messages if `a` is not a finite symmetric positive-definite (or, if allowed, semidefinite) matrix."""
+    n = len(a)
+    flat = [x for row in a for x in row]
+    if not all(math.isfinite(x) for x in flat):
+        return [f"{name} has a non-finite entry; give finite numbers"]
+    for i in range(n):
+        for j in range(i):
+            if abs(a[i][j] - a[j][i]) > 1e-12 * max(1.0, abs(a[i][j]), abs(a[j][i])):
+                return [f"{name} is not symmetric: {name}_{i + 1}{j + 1} = {a[i][j]} but "
+                        f"{name}_{j + 1}{i + 1} = {a[j][i]}; set both to the same value"]
+    # a semidefinite matrix passes the Cholesky test after a tiny diagonal shift
+    shift = (1e-12 * max(abs(x) for x in flat) or 1e-300) if allow_semidefinite else 0.0
+    if is_positive_definite([[a[i][j] + (shift if i == j else 0.0) for j in range(n)] for i in range(n)]):
+        return []
+    kind = "positive semidefinite" if allow_semidefinite else "positive definite"
+    return [f"{name} is not {kind}; give a valid covariance matrix (for example a diagonal with positive entries)"]
+
+
+class DiscreteKalmanFilter:
+    def __init__(self, Ad, Bd, Qn, Rn, x0, P0, M=None, gain_mode="steady"):
+        if gain_mode not in GAIN_MODES:
+            raise ValueError(f"gain_mode must be one of {GAIN_MODES}, not {gain_mode!r}")
+        if gain_mode == "steady" and M is None:
+            raise ValueError("the steady gain mode needs the gain M (4x2)")
+        self.Ad, self.Bd, self.Qn, self.Rn = Ad, Bd, Qn, Rn
+        self.C = [list(r) for r in C_SELECT]
+        self.M_steady = M
+        self.gain_mode = gain_mode
+        self.x = [float(v) for v in x0]            # x(k|k-1)
+        self.P = [list(map(float, r)) for r in P0]  # P(k|k-1)
+
+    def gain(self):
+        """M_k for the current a-priori covariance (4x2)."""
+        if self.gain_mode == "steady":
+            return self.M_steady
+        PCt = matmul(self.P, transpose(self.C))
+        S = matadd(matmul(self.C, PCt), self.Rn)
+        return matmul(PCt, inverse_2x2(S))
+
+    def innovation(self, y):
+        return [y[0] - self.x[0], y[1] - self.x[2]]
+
+    def a_posteriori(self, y):
+        """x(k|k) from the current a-priori estimate and measurement y = [y1, y2] (deviation coordinates)."""
+        M, e = self.gain(), self.innovation(y)
+        return [xi + mi[0] * e[0] + mi[1] * e[1] for xi, mi in zip(self.x, M)]
+
+    def estimate(self, y, form):
+        return self.a_posteriori(y) if form == "filter" else list(self.x)
+
+    def step(self, y, u):
+        """Use y_k and u_k, advance to x(k+1|k), P(k+1|k)."""
+        M = self.gain()
+        x_post = self.a_posteriori(y)
+        I_MC = matadd(identity(4), [[-v for v in row] for row in matmul(M, self.C)])
+        P_post = matadd(matmul(matmul(I_MC, self.P), transpose(I_MC)), matmul(matmul(M, self.Rn), transpose(M)))
+        self.x = [sum(a * x for a, x in zip(row, x_post)) + b[0] * u for row, b in zip(self.Ad, self.Bd)]
+        self.P = matadd(matmul(matmul(self.Ad, P_post), transpose(self.Ad)), self.Qn)
+
+    def get_state(self):
+        return {"x": list(self.x), "P": [list(r) for r in self.P]}
+
+    def set_state(self, state):
+        self.x = [float(v) for v in state["x"]]
+        self.P = [[float(v) for v in r] for r in state["P"]]

@@ -1,0 +1,123 @@
+"""KalmanEstimator FMU: thin FMI adapter over pendubot_kalman (discrete linear Kalman filter at the upright point)."""
+import math
+
+from pendubot_fmi_base import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
+from pendubot_fmi_base import nonfinite_inputs
+import pendubot_kalman as kf
+import pendubot_kalman_defaults as defaults
+
+STATE = (("q1", "rad", "angle of link 1"), ("qd1", "rad/s", "angular velocity of link 1"),
+         ("q2", "rad", "angle of link 2 relative to link 1"), ("qd2", "rad/s", "angular velocity of link 2"))
+
+
+def _matrix_names(prefix, rows, cols):
+    return [[f"{prefix}_{i + 1}{j + 1}" for j in range(cols)] for i in range(rows)]
+
+
+MATRICES = {  # name -> (element names, default, description)
+    "Ad": (_matrix_names("Ad", 4, 4), defaults.AD, "discrete state matrix (ZOH at the communication step)"),
+    "Bd": ([[f"Bd_{i + 1}"] for i in range(4)], defaults.BD, "discrete input matrix"),
+    "Qn": (_matrix_names("Qn", 4, 4), defaults.QN, "process-noise covariance (symmetric, >= 0)"),
+    "Rn": (_matrix_names("Rn", 2, 2), defaults.RN, "measurement-noise covariance (symmetric, > 0) used by the filter"),
+    "M": (_matrix_names("M", 4, 2), defaults.M, "steady filter gain, x(k|k) = x(k|k-1) + M (y_k - C x(k|k-1))"),
+    "P0": (_matrix_names("P0", 4, 4), defaults.P0, "initial a-priori error covariance P(0|-1) (symmetric, > 0)"),
+}
+
+
+class KalmanEstimator(Fmi2Slave):
+    description = ("Discrete Kalman filter for the Pendubot linearized at the upright point; measures q1, q2; "
+                   "state x = [q1 - q1_op, qd1, q2 - q2_op, qd2]. form 0: filter, outputs x(k|k) after using y_k; "
+                   "form 1: predictor, outputs x(k|k-1). gain_mode 0: steady gain M; 1: time-varying gain "
+                   "(paper eqs. 15-16). u is the torque applied over the coming step (used in doStep only).")
+    author = "Pendubot LQG component set"
+    version = "0.1.0"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.real("y1", math.pi / 2, "input", "measured q1 (angle of link 1 from the horizontal)", "rad")
+        self.real("y2", 0.0, "input", "measured q2 (angle of link 2 relative to link 1)", "rad")
+        self.real("u", 0.0, "input", "torque applied over the coming step", "N.m")
+        for index, (name, unit, text) in enumerate(STATE):
+            self.real(name, 0.0, "output", f"estimate of {text}", unit, getter=self._estimate_getter(index),
+                      depends_on=("y1", "y2"))
+        for key, (names, default, text) in MATRICES.items():
+            for i, row in enumerate(names):
+                for j, name in enumerate(row):
+                    self.real(name, default[i][j], "parameter", f"{key}[{i + 1},{j + 1}]: {text}")
+        for name, start, unit in (("q1_0", math.pi / 2, "rad"), ("qd1_0", 0.0, "rad/s"),
+                                  ("q2_0", 0.0, "rad"), ("qd2_0", 0.0, "rad/s")):
+            self.real(name, start, "parameter", f"initial estimate of {name[:-2]}", unit, variability="fixed")
+        self.real("q1_op", math.pi / 2, "parameter", "operating point of q1 (linearization point)", "rad")
+        self.real("q2_op", 0.0, "parameter", "operating point of q2 (linearization point)", "rad")
+        self.integer("form", 0, "parameter", "output form: 0 filter x(k|k), 1 predictor x(k|k-1)", variability="fixed")
+        self.integer("gain_mode", 0, "parameter", "gain: 0 steady (M), 1 time-varying from P0, Qn, Rn",
+                     variability="fixed")
+        self._filter = None
+        self._cache = (None, None)
+
+    def _matrix(self, key):
+        return [[float(getattr(self, name)) for name in row] for row in MATRICES[key][0]]
+
+    def _x0(self):
+        return [self.q1_0 - self.q1_op, self.qd1_0, self.q2_0 - self.q2_op, self.qd2_0]
+
+    def _measurement(self):
+        return [self.y1 - self.q1_op, self.y2 - self.q2_op]
+
+    def _estimate(self):
+        """Absolute-angle estimate for the current inputs, computed once per (inputs, step)."""
+        key = (self.y1, self.y2, self.q1_op, self.q2_op, self._next_time)
+        if self._cache[0] != key:
+            if self._filter is None:   # before initialization: the initial estimate
+                x = self._x0()
+            else:
+                x = self._filter.estimate(self._measurement(), kf.FORMS[int(self.form)])
+            self._cache = (key, (x[0] + self.q1_op, x[1], x[2] + self.q2_op, x[3]))
+        return self._cache[1]
+
+    def _estimate_getter(self, index):
+        return lambda: self._estimate()[index]
+
+    def parameter_problems(self):
+        problems = []
+        for key in ("Ad", "Bd", "M"):
+            if not all(math.isfinite(v) for row in self._matrix(key) for v in row):
+                problems.append(f"{key} has a non-finite entry; give finite numbers")
+        problems += kf.covariance_problems("Qn", self._matrix("Qn"), allow_semidefinite=True)
+        problems += kf.covariance_problems("Rn", self._matrix("Rn"))
+        problems += kf.covariance_problems("P0", self._matrix("P0"))
+        if not all(math.isfinite(v) for v in self._x0()):
+            problems.append("the initial estimate q1_0, qd1_0, q2_0, qd2_0 and q1_op, q2_op must be finite")
+        if int(self.form) not in (0, 1):
+            problems.append(f"parameter form = {self.form}; use 0 (filter) or 1 (predictor)")
+        if int(self.gain_mode) not in (0, 1):
+            problems.append(f"parameter gain_mode = {self.gain_mode}; use 0 (steady) or 1 (time-varying)")
+        return problems
+
+    def initialize_state(self):
+        self._filter = kf.DiscreteKalmanFilter(self._matrix("Ad"), self._matrix("Bd"), self._matrix("Qn"),
+                                               self._matrix("Rn"), self._x0(), self._matrix("P0"),
+                                               M=self._matrix("M"), gain_mode=kf.GAIN_MODES[int(self.gain_mode)])
+        self._cache = (None, None)
+
+    def apply_parameters(self):
+        f = self._filter
+        f.Ad, f.Bd, f.Qn, f.Rn, f.M_steady = (self._matrix(k) for k in ("Ad", "Bd", "Qn", "Rn", "M"))
+        self._cache = (None, None)
+
+    def input_problems(self):
+        return nonfinite_inputs(self, ("y1", "y2", "u"))
+
+    def advance(self, t, h):
+        self._filter.step(self._measurement(), self.u)
+
+    def internal_state(self):
+        return None if self._filter is None else self._filter.get_state()
+
+    def restore_internal_state(self, state):
+        if state is None:
+            self._filter = None
+        else:
+            self.initialize_state()
+            self._filter.set_state(state)
+        self._cache = (None, None)

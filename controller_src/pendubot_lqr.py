@@ -1,0 +1,21 @@
+"""LQR state feedback about an operating point, with torque saturation. Standard library only (runs in the LqrGain FMU).
+
+tau = -K (x - x_op), x = [q1, qd1, q2, qd2], x_op = [q1_op, 0, q2_op, 0], then clipped to [-tau_max, tau_max].
+"""
+import math
+
+# The paper's printed gain (Section III); control law u = -K x.
+PAPER_K = (-59.8531, -38.7811, -59.8290, -37.1507)
+
+
+def deviation(q1, q2, qd1, qd2, q1_op=math.pi / 2, q2_op=0.0):
+    """State deviation in the paper's ordering [q1 - q1_op, qd1, q2 - q2_op, qd2]."""
+    return (q1 - q1_op, qd1, q2 - q2_op, qd2)
+
+
+def saturate(value, limit):
+    return max(-limit, min(limit, value))
+
+
+def lqr_torque(K, x_dev, tau_max):
+    return saturate(-sum(k * x for k, x in zip(K, x_dev)), tau_max)

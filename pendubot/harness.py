@@ -1,0 +1,135 @@
+"""A small harness for FMU-level unit tests: load an FMU by path, set by name, step, read by name.
+
+    with FmuHarness("fmus/LqrGain.fmu") as fmu:
+        fmu.initialize(K1=-60.0)              # parameters and start values by name
+        fmu.set(q1=1.58)
+        tau = fmu.get("tau")
+        ok = fmu.step(0.01)                    # True when the FMU accepted the step
+        print(fmu.messages)                    # (status, text) pairs from the FMU's logger
+
+Works with any FMI 2.0 co-simulation FMU (fmpy's FMU2Slave underneath). Time comes from an integer step
+counter, t = start + k * step.
+"""
+import math
+from ctypes import byref
+import shutil
+import tempfile
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2OK, free)
+from fmpy.fmi1 import FMICallException
+from fmpy.logging import addLoggerProxy
+
+STATUS_NAMES = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+
+
+class FmuHarness:
+    def __init__(self, path, instance_name=None, unzip_dir=None):
+        self.path = Path(path)
+        self.description = read_model_description(str(self.path))
+        self._own_dir = unzip_dir is None
+        self.unzip_dir = extract(str(self.path), unzipdir=unzip_dir)
+        self.variables = {v.name: v for v in self.description.modelVariables}
+        self.messages = []
+        self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzip_dir,
+                             modelIdentifier=self.description.coSimulation.modelIdentifier,
+                             instanceName=instance_name or self.path.stem)
+        self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks())
+        self.start_time = 0.0
+        self.step_count = 0
+        self.step_size = None
+        self.last_status = fmi2OK
+        self._freed = False
+
+    def _callbacks(self):
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(callbacks))  # formats the printf-style message in C before calling _log
+        self._callback_ref = callbacks  # keep alive as long as the instance
+        return callbacks
+
+    # called with (componentEnvironment, instanceName, status, category, message)
+    def _log(self, env, instance, status, category, message):
+        self.messages.append((STATUS_NAMES.get(status, str(status)), message.decode(errors="replace")))
+
+    @property
+    def time(self):
+        return self.start_time + self.step_count * (self.step_size or 0.0)
+
+    def initialize(self, start_time=0.0, stop_time=None, **values):
+        """setupExperiment, enterInitializationMode, set values by name, exitInitializationMode."""
+        self.start_time = start_time
+        self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        self.fmu.enterInitializationMode()
+        self.set(**values)
+        self.fmu.exitInitializationMode()
+
+    def variable(self, name):
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise KeyError(f"{self.path.name} has no variable {name!r}; it has {sorted(self.variables)}") from None
+
+    def set(self, **values):
+        for name, value in values.items():
+            v = self.variable(name)
+            if v.type == "Real":
+                self.fmu.setReal([v.valueReference], [float(value)])
+            elif v.type in ("Integer", "Enumeration"):
+                self.fmu.setInteger([v.valueReference], [int(value)])
+            elif v.type == "Boolean":
+                self.fmu.setBoolean([v.valueReference], [bool(value)])
+            else:
+                self.fmu.setString([v.valueReference], [str(value)])
+
+    def get(self, *names):
+        """One value for one name, a list for several."""
+        values = []
+        for name in names:
+            v = self.variable(name)
+            getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Enumeration": self.fmu.getInteger,
+                      "Boolean": self.fmu.getBoolean, "String": self.fmu.getString}[v.type]
+            values.append(getter([v.valueReference])[0])
+        return values[0] if len(values) == 1 else values
+
+    def step(self, step_size):
+        """doStep from the current communication point; returns True if the FMU returned fmi2OK."""
+        if self.step_size is None:
+            self.step_size = step_size
+        elif not math.isclose(step_size, self.step_size, rel_tol=0, abs_tol=1e-15):
+            raise ValueError("FmuHarness keeps one step size (time from an integer counter); use do_step for others")
+        self.last_status = self.do_step(self.time, step_size)
+        if self.last_status == fmi2OK:
+            self.step_count += 1
+        return self.last_status == fmi2OK
+
+    def do_step(self, current_time, step_size):
+        """Raw doStep returning the FMI status code (no exception on non-OK)."""
+        try:
+            return self.fmu.fmi2DoStep(self.fmu.component, current_time, step_size, True)
+        except FMICallException as exc:
+            return exc.status
+
+    def errors(self):
+        return [text for status, text in self.messages if status in ("error", "fatal", "discard")]
+
+    def close(self):
+        if self._freed:
+            return
+        self._freed = True
+        try:
+            self.fmu.terminate()
+        finally:
+            self.fmu.freeInstance()
+            if self._own_dir:
+                shutil.rmtree(self.unzip_dir, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,140 @@
+"""Pendubot rigid-body model: M, C, G, right-hand side, energy, linearization, fixed-step integration.
+
+Standard library only: this module runs inside the PendubotPlant FMU.
+
+Coordinates: q1 is link 1's angle from the horizontal, q2 is link 2's angle relative to link 1.
+Physical state s = (q1, q2, qd1, qd2). Upright: q1 = pi/2, q2 = 0.
+Equations of motion (Spong/Block; Fantoni, Lozano, Spong 2000), M(q) qdd + C(q, qd) qd + G(q) = [tau, 0]:
+    M = [[b1 + b2 + 2 b3 cos q2, b2 + b3 cos q2], [b2 + b3 cos q2, b2]]
+    C = [[-b3 sin q2 qd2, -b3 sin q2 (qd1 + qd2)], [b3 sin q2 qd1, 0]]
+    G = [b4 g cos q1 + b5 g cos(q1 + q2), b5 g cos(q1 + q2)]
+The paper's C (sin(beta)) and G1 (cos q2) are misprints; these forms reproduce its A and B.
+Optional viscous joint friction adds [b_f1 qd1, b_f2 qd2] on the left-hand side.
+"""
+import math
+
+# Table 2 of the paper; g = 9.81 reproduces its A and B.
+PAPER_PARAMETERS = dict(m1=0.1, m2=0.08, l1=0.3, l2=0.4, lc1=0.17, lc2=0.21, I1=0.04, I2=0.06, g=9.81)
+POSITIVE_PARAMETERS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")
+
+
+class PendubotParameters:
+    """Physical parameters (SI units) and the lumped constants beta1..beta5 of the paper."""
+
+    def __init__(self, m1, m2, l1, l2, lc1, lc2, I1, I2, g, b1=0.0, b2=0.0):
+        self.m1, self.m2, self.l1, self.l2 = m1, m2, l1, l2
+        self.lc1, self.lc2, self.I1, self.I2, self.g = lc1, lc2, I1, I2, g
+        self.b1, self.b2 = b1, b2  # viscous friction at joints 1 and 2 [N.m.s/rad]
+        self.beta1 = m1 * lc1 ** 2 + m2 * l1 ** 2 + I1
+        self.beta2 = m2 * lc2 ** 2 + I2
+        self.beta3 = m2 * l1 * lc2
+        self.beta4 = m1 * lc1 + m2 * l1
+        self.beta5 = m2 * lc2
+
+    @classmethod
+    def paper(cls, **overrides):
+        values = dict(PAPER_PARAMETERS)
+        values.update(overrides)
+        return cls(**values)
+
+
+def parameter_problems(values):
+    """Messages for physically invalid parameter values (a dict name -> value); empty when all are valid."""
+    problems = []
+    for name, value in values.items():
+        if not math.isfinite(value):
+            problems.append(f"parameter {name} = {value} is not finite; give a finite number")
+        elif name in POSITIVE_PARAMETERS and value <= 0.0:
+            problems.append(f"parameter {name} = {value} must be positive (masses, lengths and inertias are > 0)")
+        elif name in ("b1", "b2", "g") and value < 0.0:
+            problems.append(f"parameter {name} = {value} must not be negative")
+    return problems
+
+
+def mass_matrix(p, q2):
+    c2 = math.cos(q2)
+    m12 = p.beta2 + p.beta3 * c2
+    return ((p.beta1 + p.beta2 + 2.0 * p.beta3 * c2, m12), (m12, p.beta2))
+
+
+def coriolis_matrix(p, q2, qd1, qd2):
+    h = p.beta3 * math.sin(q2)
+    return ((-h * qd2, -h * (qd1 + qd2)), (h * qd1, 0.0))
+
+
+def gravity_vector(p, q1, q2):
+    c12 = math.cos(q1 + q2)
+    return (p.beta4 * p.g * math.cos(q1) + p.beta5 * p.g * c12, p.beta5 * p.g * c12)
+
+
+def accelerations(p, s, tau):
+    """Joint accelerations (qdd1, qdd2) at state s = (q1, q2, qd1, qd2) under torque tau on joint 1."""
+    q1, q2, qd1, qd2 = s
+    (m11, m12), (m21, m22) = mass_matrix(p, q2)
+    (c11, c12), (c21, c22) = coriolis_matrix(p, q2, qd1, qd2)
+    g1, g2 = gravity_vector(p, q1, q2)
+    r1 = tau - (c11 * qd1 + c12 * qd2) - g1 - p.b1 * qd1
+    r2 = -(c21 * qd1 + c22 * qd2) - g2 - p.b2 * qd2
+    det = m11 * m22 - m12 * m21
+    return ((m22 * r1 - m12 * r2) / det, (m11 * r2 - m21 * r1) / det)
+
+
+def rhs(p, s, tau):
+    """ds/dt for s = (q1, q2, qd1, qd2)."""
+    qdd1, qdd2 = accelerations(p, s, tau)
+    return (s[2], s[3], qdd1, qdd2)
+
+
+def total_energy(p, s):
+    """Kinetic plus potential energy [J]; potential is zero with both links horizontal (q1 = 0, q2 = 0)."""
+    q1, q2, qd1, qd2 = s
+    (m11, m12), (_, m22) = mass_matrix(p, q2)
+    kinetic = 0.5 * (m11 * qd1 * qd1 + 2.0 * m12 * qd1 * qd2 + m22 * qd2 * qd2)
+    potential = p.g * (p.beta4 * math.sin(q1) + p.beta5 * math.sin(q1 + q2))
+    return kinetic + potential
+
+
+def rk4_step(p, s, tau, dt):
+    """One classical Runge-Kutta step of length dt with tau held constant."""
+    k1 = rhs(p, s, tau)
+    k2 = rhs(p, tuple(si + 0.5 * dt * ki for si, ki in zip(s, k1)), tau)
+    k3 = rhs(p, tuple(si + 0.5 * dt * ki for si, ki in zip(s, k2)), tau)
+    k4 = rhs(p, tuple(si + dt * ki for si, ki in zip(s, k3)), tau)
+    return tuple(si + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d) for si, a, b, c, d in zip(s, k1, k2, k3, k4))
+
+
+def integrate(p, s, tau, step_s, substeps):
+    """Advance s over step_s with tau held (zero-order hold), using `substeps` equal RK4 substeps."""
+    dt = step_s / substeps
+    for _ in range(substeps):
+        s = rk4_step(p, s, tau, dt)
+    return s
+
+
+def equilibrium_torque(p, q1, q2):
+    """Torque that holds the arm still at (q1, q2); needs cos(q1 + q2) = 0 for link 2 to balance."""
+    return gravity_vector(p, q1, q2)[0]
+
+
+def linearize(p, q1_eq=math.pi / 2, q2_eq=0.0):
+    """Analytic A (4x4), B (4x1) about the equilibrium (q1_eq, q2_eq, 0, 0).
+
+    State of the linear model: x = [q1 - q1_eq, qd1, q2 - q2_eq, qd2] (the paper's ordering), input u = tau - tau_eq.
+    At an equilibrium qd = 0 and qdd = 0, so the Coriolis terms and the derivative of M drop out:
+    d(qdd)/dq = -M^-1 dG/dq, d(qdd)/dqd = -M^-1 diag(b1, b2), d(qdd)/dtau = M^-1 [1, 0].
+    """
+    (m11, m12), (m21, m22) = mass_matrix(p, q2_eq)
+    det = m11 * m22 - m12 * m21
+    minv = ((m22 / det, -m12 / det), (-m21 / det, m11 / det))
+    s1, s12 = math.sin(q1_eq), math.sin(q1_eq + q2_eq)
+    dg = ((-p.beta4 * p.g * s1 - p.beta5 * p.g * s12, -p.beta5 * p.g * s12),
+          (-p.beta5 * p.g * s12, -p.beta5 * p.g * s12))
+    a_q = [[-(minv[i][0] * dg[0][j] + minv[i][1] * dg[1][j]) for j in range(2)] for i in range(2)]
+    a_qd = [[-minv[i][j] * (p.b1, p.b2)[j] for j in range(2)] for i in range(2)]
+    # rows/cols in the order x = [q1, qd1, q2, qd2]
+    A = [[0.0, 1.0, 0.0, 0.0],
+         [a_q[0][0], a_qd[0][0], a_q[0][1], a_qd[0][1]],
+         [0.0, 0.0, 0.0, 1.0],
+         [a_q[1][0], a_qd[1][0], a_q[1][1], a_qd[1][1]]]
+    B = [[0.0], [minv[0][0]], [0.0], [minv[1][0]]]
+    return A, B
