@@ -1,0 +1,325 @@
+"""A fixed-step co-simulation master over fmpy's FMU2Slave, for any FMI 2.0 co-simulation FMU.
+
+Default mode "sampled-data" (DESIGN.md section 4): at each communication point t_k = t0 + k h (integer counter),
+the outputs are evaluated in the order given by the FMUs' ModelStructure dependencies (an instance comes after
+every instance feeding one of its direct-feedthrough inputs), inputs without feedthrough are set last, and only
+then does every FMU step over [t_k, t_k + h]. No delay is added: the chain noise -> estimator -> controller
+acts within the same instant, and the torque is held over the step, like the paper's Simulink model.
+Mode "jacobi": every FMU steps, then all values are exchanged (one step of delay per connection), which is
+how libcosim's fixed-step algorithm works; it exists for comparison with such masters.
+
+Extension points in the style of libcosim: observers (on_start, on_step, on_end) see every communication point;
+manipulators change inputs or parameters at given times (see TimedEvents).
+"""
+import shutil
+import tempfile
+from collections import defaultdict
+from ctypes import byref
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+from fmpy.logging import addLoggerProxy
+
+from pendubot.scenario import ScenarioError
+
+STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class SimulationError(RuntimeError):
+    """An FMU returned an error: names the FMU, the call, the time and the FMU's own log text."""
+
+
+class Instance:
+    """One loaded FMU: description, variables by name, the fmpy slave and the log messages it sent."""
+
+    def __init__(self, name, path):
+        self.name, self.path = name, path
+        self.description = read_model_description(str(path))
+        if self.description.coSimulation is None:
+            raise ScenarioError(f"component {name}: {path.name} is not a co-simulation FMU")
+        if self.description.fmiVersion != "2.0":
+            raise ScenarioError(f"component {name}: {path.name} is FMI {self.description.fmiVersion}; "
+                                "this master runs FMI 2.0 co-simulation FMUs")
+        self.vars = {v.name: v for v in self.description.modelVariables}
+        self.messages = []
+        self.unzip_dir = None
+        self.slave = None
+
+    def instantiate(self):
+        self.unzip_dir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix=f"pendubot_{self.name}_"))
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(callbacks))
+        self._callbacks = callbacks
+        self.slave = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzip_dir,
+                               modelIdentifier=self.description.coSimulation.modelIdentifier,
+                               instanceName=self.name)
+        self.slave.instantiate(loggingOn=True, callbacks=callbacks)
+
+    def _log(self, env, instance, status, category, message):
+        self.messages.append((STATUS.get(status, str(status)), message.decode(errors="replace")))
+
+    def variable(self, var_name, scenario=None, needle=None):
+        try:
+            return self.vars[var_name]
+        except KeyError:
+            close = [n for n in self.vars if n.lower() == var_name.lower()]
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            msg = (f"component {self.name} ({self.path.name}) has no variable {var_name!r}{hint}; "
+                   f"its inputs: {self.names('input')}, outputs: {self.names('output')}")
+            raise (scenario.error(needle or var_name, msg) if scenario else ScenarioError(msg)) from None
+
+    def names(self, causality):
+        return [v.name for v in self.description.modelVariables if v.causality == causality]
+
+    def output_dependencies(self):
+        """output name -> set of input names it depends on directly (all inputs when not declared)."""
+        inputs = set(self.names("input"))
+        return {u.variable.name: (inputs if u.dependencies is None else
+                                  {d.name for d in u.dependencies if d.causality == "input"})
+                for u in self.description.outputs}
+
+    def feedthrough_inputs(self):
+        return set().union(*self.output_dependencies().values()) if self.description.outputs else set()
+
+    def log_text(self, last=5):
+        return " | ".join(f"[{s}] {m}" for s, m in self.messages[-last:]) or "(no log message)"
+
+    def free(self):
+        if self.slave is not None:
+            try:
+                self.slave.freeInstance()
+            except Exception:
+                pass
+            self.slave = None
+        if self.unzip_dir:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            self.unzip_dir = None
+
+
+class Master:
+    def __init__(self, scenario, observers=(), manipulators=(), warn=print):
+        self.scenario = scenario
+        self.observers = list(observers)
+        self.manipulators = list(manipulators)
+        self.instances = {name: Instance(name, c.fmu) for name, c in scenario.components.items()}
+        self.time = scenario.start_s
+        self.step_index = 0
+        self.warnings = []
+        self._check_and_plan()
+        for w in self.warnings:
+            warn(f"warning: {w}")
+
+    # --- static checks: everything that can be wrong in the file is found before anything runs -------------
+    def _check_and_plan(self):
+        sc = self.scenario
+        self.connections = []   # (src Instance, src var, dst Instance, dst var, Connection)
+        targets = {}
+        for c in sc.connections:
+            src, dst = self.instances[c.source[0]], self.instances[c.target[0]]
+            sv = src.variable(c.source[1], sc, c.text)
+            dv = dst.variable(c.target[1], sc, c.text)
+            if sv.causality != "output":
+                raise sc.error(c.text, f"connection {c.text!r}: {c.source[0]}.{sv.name} is {sv.causality}, not an "
+                                       "output; a connection starts at an output")
+            if dv.causality != "input":
+                what = {"output": "an output (two outputs cannot be connected)",
+                        "parameter": "a parameter; set parameters under [components." + c.target[0] + ".values]"}
+                raise sc.error(c.text, f"connection {c.text!r}: {c.target[0]}.{dv.name} is "
+                                       f"{what.get(dv.causality, dv.causality)}; a connection ends at an input")
+            if sv.type != dv.type:
+                raise sc.error(c.text, f"connection {c.text!r}: type mismatch, {sv.type} -> {dv.type}")
+            if c.target in targets:
+                raise sc.error(c.text, f"input {c.target[0]}.{c.target[1]} is connected twice: "
+                                       f"{targets[c.target].text!r} and {c.text!r}; keep one")
+            targets[c.target] = c
+            self.connections.append((src, sv, dst, dv, c))
+        for inst in self.instances.values():
+            for name in inst.names("input"):
+                if (inst.name, name) not in targets and name not in sc.components[inst.name].values:
+                    self.warnings.append(f"input {inst.name}.{name} is not connected; it keeps its start value "
+                                         f"(set it under [components.{inst.name}.values] to silence this)")
+        for name, comp in sc.components.items():
+            inst = self.instances[name]
+            for var_name in comp.values:
+                v = inst.variable(var_name, sc, var_name)
+                if v.causality not in ("parameter", "input") and v.initial not in ("exact", "approx"):
+                    raise sc.error(var_name, f"components.{name}.values.{var_name}: {var_name} is {v.causality} "
+                                             "and cannot be set; set parameters and inputs only")
+                if (name, var_name) in targets:
+                    raise sc.error(var_name, f"components.{name}.values.{var_name}: this input is connected; its "
+                                             "value comes from the connection")
+        self.record = [(self.instances[i], self.instances[i].variable(v, sc, f"{i}.{v}")) for i, v in sc.record] or [
+            (inst, inst.vars[n]) for inst in self.instances.values() for n in inst.names("output")]
+        for inst in self.instances.values():
+            cs = inst.description.coSimulation
+            fixed = not getattr(cs, "canHandleVariableCommunicationStepSize", True)
+            de = inst.description.defaultExperiment
+            if fixed and de is not None and de.stepSize and abs(float(de.stepSize) - sc.step_s) > 1e-12:
+                raise sc.error("step_s", f"component {inst.name} only takes its fixed step {de.stepSize} s, but "
+                                         f"experiment.step_s = {sc.step_s}; use {de.stepSize}")
+        self.order = self._evaluation_order()
+
+    def _evaluation_order(self):
+        """Instances sorted so that every direct-feedthrough input is set from an already evaluated source."""
+        feeds = defaultdict(set)    # src instance -> dst instances through a feedthrough input
+        indegree = {name: 0 for name in self.instances}
+        loop_edges = defaultdict(list)
+        for src, sv, dst, dv, c in self.connections:
+            if dv.name in dst.feedthrough_inputs() and dst.name not in feeds[src.name]:
+                feeds[src.name].add(dst.name)
+                indegree[dst.name] += 1
+            if dv.name in dst.feedthrough_inputs():
+                loop_edges[(src.name, dst.name)].append(c.text)
+        order, ready = [], sorted(n for n, d in indegree.items() if d == 0)
+        while ready:
+            name = ready.pop(0)
+            order.append(name)
+            for nxt in sorted(feeds[name]):
+                indegree[nxt] -= 1
+                if indegree[nxt] == 0:
+                    ready.append(nxt)
+        if len(order) < len(self.instances):
+            stuck = [n for n in self.instances if n not in order]
+            cycle = self._find_cycle(feeds, stuck)
+            links = [loop_edges[(a, b)][0] for a, b in zip(cycle, cycle[1:])]
+            raise ScenarioError(f"{self.scenario.path}: algebraic loop {' -> '.join(cycle)} through direct-feedthrough "
+                                f"connections {links}; break it with an FMU whose output does not depend on its "
+                                "input (e.g. a state or a delay)")
+        return [self.instances[n] for n in order]
+
+    @staticmethod
+    def _find_cycle(feeds, stuck):
+        path, seen = [stuck[0]], {stuck[0]}
+        while True:
+            nxt = next(n for n in sorted(feeds[path[-1]]) if n in stuck)
+            if nxt in seen:
+                return path[path.index(nxt):] + [nxt]
+            path.append(nxt)
+            seen.add(nxt)
+
+    # --- FMI calls with errors that say who, what, when --------------------------------------------------------
+    def call(self, inst, what, fn, *args):
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            raise SimulationError(f"FMU {inst.name} ({inst.path.name}): {what} at t = {self.time:.6g} s returned "
+                                  f"{STATUS.get(exc.status, exc.status)}: {inst.log_text()}") from None
+
+    def set_value(self, inst, var, value):
+        setter = {"Real": (inst.slave.setReal, float), "Integer": (inst.slave.setInteger, int),
+                  "Enumeration": (inst.slave.setInteger, int), "Boolean": (inst.slave.setBoolean, bool),
+                  "String": (inst.slave.setString, str)}[var.type]
+        self.call(inst, f"set {var.name}", setter[0], [var.valueReference], [setter[1](value)])
+
+    def get_value(self, inst, var):
+        getter = {"Real": inst.slave.getReal, "Integer": inst.slave.getInteger,
+                  "Enumeration": inst.slave.getInteger, "Boolean": inst.slave.getBoolean,
+                  "String": inst.slave.getString}[var.type]
+        return self.call(inst, f"get {var.name}", getter, [var.valueReference])[0]
+
+    # --- running -------------------------------------------------------------------------------------------------
+    def run(self):
+        """Run the whole experiment; observers see every point. Always frees the FMUs."""
+        sc = self.scenario
+        try:
+            for inst in self.instances.values():
+                inst.instantiate()
+            for inst in self.instances.values():
+                self.call(inst, "setupExperiment", inst.slave.setupExperiment, None, sc.start_s, sc.stop_s)
+                self.call(inst, "enterInitializationMode", inst.slave.enterInitializationMode)
+                for var_name, value in sc.components[inst.name].values.items():
+                    self.set_value(inst, inst.vars[var_name], value)
+            self.exchange(sampled=True)
+            for inst in self.instances.values():
+                self.call(inst, "exitInitializationMode", inst.slave.exitInitializationMode)
+            for obs in self.observers:
+                obs.on_start(self)
+            for k in range(sc.steps):
+                self.step_index, self.time = k, sc.start_s + k * sc.step_s
+                for m in self.manipulators:
+                    m.before_exchange(self)
+                if sc.mode == "sampled-data" or k == 0:
+                    self.exchange(sampled=True)
+                self.notify()
+                for inst in self.instances.values():
+                    self.call(inst, "doStep", inst.slave.doStep, self.time, sc.step_s)
+                if sc.mode == "jacobi":
+                    self.exchange(sampled=False)
+            self.step_index, self.time = sc.steps, sc.start_s + sc.steps * sc.step_s
+            if sc.mode == "sampled-data":
+                self.exchange(sampled=True)
+            self.notify()
+            for inst in self.instances.values():
+                self.call(inst, "terminate", inst.slave.terminate)
+        finally:
+            for obs in self.observers:
+                obs.on_end(self)
+            for inst in self.instances.values():
+                inst.free()
+
+    def notify(self):
+        for obs in self.observers:
+            obs.on_step(self, self.step_index, self.time)
+
+    def exchange(self, sampled):
+        """Move output values along the connections. sampled: in dependency order, within the instant."""
+        incoming = defaultdict(list)
+        for src, sv, dst, dv, c in self.connections:
+            incoming[dst.name].append((src, sv, dv))
+        if not sampled:  # Jacobi: read every output first, then set every input
+            values = [(dst, dv, self.get_value(src, sv)) for src, sv, dst, dv, c in self.connections]
+            for dst, dv, value in values:
+                self.set_value(dst, dv, self.transform(dst, dv, value))
+            return
+        done, later = set(), []
+        for inst in self.order:   # every feedthrough input comes from an already evaluated source
+            for src, sv, dv in incoming[inst.name]:
+                if src.name in done:
+                    self.set_value(inst, dv, self.transform(inst, dv, self.get_value(src, sv)))
+                else:
+                    later.append((src, sv, inst, dv))
+            done.add(inst.name)
+        for src, sv, inst, dv in later:  # inputs without feedthrough, from sources evaluated after their target
+            self.set_value(inst, dv, self.transform(inst, dv, self.get_value(src, sv)))
+
+    def transform(self, inst, var, value):
+        for m in self.manipulators:
+            value = m.transform(self, inst, var, value)
+        return value
+
+    def read(self, inst_name, var_name):
+        inst = self.instances[inst_name]
+        return self.get_value(inst, inst.vars[var_name])
+
+
+class TimedEvents:
+    """Manipulator for [[events]]: set a parameter/input at at_s (value), or offset a connected input (add)
+    from at_s until until_s (default: one step)."""
+
+    def __init__(self, scenario, master_instances):
+        self.events = scenario.events
+        self.step_s = scenario.step_s
+        for ev in self.events:
+            inst = master_instances[ev.variable[0]]
+            inst.variable(ev.variable[1], scenario, "variable")
+
+    def _active(self, ev, t):
+        until = ev.until_s if ev.until_s is not None else ev.at_s + self.step_s
+        return ev.at_s - 1e-9 <= t < until - 1e-9
+
+    def before_exchange(self, master):
+        for ev in self.events:
+            if ev.value is not None and abs(master.time - ev.at_s) < 0.5 * self.step_s:
+                inst = master.instances[ev.variable[0]]
+                master.set_value(inst, inst.vars[ev.variable[1]], ev.value)
+
+    def transform(self, master, inst, var, value):
+        for ev in self.events:
+            if ev.add is not None and ev.variable == (inst.name, var.name) and self._active(ev, master.time):
+                value += ev.add
+        return value

@@ -1,0 +1,223 @@
+"""Run a scenario: apply its design block, run the master, record, write CSV + metrics JSON (+ plots).
+
+    result = run_scenario("scenarios/lqg.toml", out_dir="results/lqg", plot=True)
+    result.metrics["total_variation_u"], result.status, result.signals["plant.q1"]
+"""
+import json
+import math
+import os
+import sys
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pendubot.master import Master, SimulationError, TimedEvents
+from pendubot.scenario import Scenario, ScenarioError, load_scenario
+
+STATE_NAMES = ("q1", "q2", "qd1", "qd2")
+MEASURED_CHANNELS = {"q1": "y1", "q2": "y2", "qd1": "y3", "qd2": "y4"}  # NoiseSource channel per state
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    time: np.ndarray
+    signals: dict
+    metrics: dict = field(default_factory=dict)
+    status: str = "ok"
+    error: str = ""
+    wall_s: float = 0.0
+    files: list = field(default_factory=list)
+
+
+class Recorder:
+    """Observer that keeps every recorded variable at every communication point."""
+
+    def __init__(self):
+        self.time, self.rows, self.names = [], [], []
+
+    def on_start(self, master):
+        self.names = [f"{inst.name}.{var.name}" for inst, var in master.record]
+
+    def on_step(self, master, k, t):
+        self.time.append(t)
+        self.rows.append([master.get_value(inst, var) for inst, var in master.record])
+
+    def on_end(self, master):
+        pass
+
+    def arrays(self):
+        data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(self.names))
+        return np.array(self.time), {n: data[:, i] for i, n in enumerate(self.names)}
+
+
+class Progress:
+    """Observer that draws a one-line progress bar on a terminal."""
+
+    def __init__(self, stream=sys.stderr, width=30):
+        self.stream, self.width, self.last = stream, width, -1
+
+    def on_start(self, master):
+        self.steps, self.t0 = max(master.scenario.steps, 1), _time.perf_counter()
+
+    def on_step(self, master, k, t):
+        percent = int(100 * k / self.steps)
+        if percent != self.last:
+            self.last = percent
+            filled = self.width * percent // 100
+            self.stream.write(f"\r{master.scenario.path.name}: [{'#' * filled}{'.' * (self.width - filled)}] "
+                              f"{percent:3d} percent  t = {t:.2f} s")
+            self.stream.flush()
+
+    def on_end(self, master):
+        self.stream.write(f"  ({_time.perf_counter() - self.t0:.2f} s wall)\n")
+
+
+def apply_design(scenario):
+    """Compute K, Ad, Bd, M, P0 from the [design] block with python-control and add them as component values.
+    Values given explicitly in [components.*.values] win over designed ones."""
+    d = scenario.design
+    if not d:
+        return {}
+    from pendubot import design
+    from plant_src.pendubot_dynamics import PendubotParameters
+    params = PendubotParameters.paper(**d.get("plant", {}))
+    A, B = design.linear_model(params)
+    ts = float(d.get("Ts_s", scenario.step_s))
+    designed = {}
+    if "lqr_component" in d:
+        Q = _matrix(d.get("lqr_Q", np.diag(design.PAPER_LQR_Q).tolist()), 4, "design.lqr_Q", scenario)
+        R = _matrix(d.get("lqr_R", 1.0), 1, "design.lqr_R", scenario)
+        method = d.get("lqr_method", "continuous")
+        if method not in ("continuous", "discrete"):
+            raise scenario.error("lqr_method", f"design.lqr_method = {method!r}; use continuous or discrete")
+        K = design.lqr_gain(A, B, Q, R, ts_s=ts if method == "discrete" else None).ravel()
+        designed[d["lqr_component"]] = {f"K{i + 1}": float(k) for i, k in enumerate(K)}
+    if "kalman_component" in d:
+        Qn = _matrix(d.get("Qn", np.diag(design.PAPER_QN).tolist()), 4, "design.Qn", scenario)
+        Rn = _matrix(d.get("Rn", np.diag(design.PAPER_RN_FOR_L).tolist()), 2, "design.Rn", scenario)
+        Ad, Bd = design.discretize_zoh(A, B, ts)
+        kal = design.DiscreteKalmanDesign(Ad, Qn, Rn)
+        values = {}
+        for name, mat in (("Ad", Ad), ("Qn", Qn), ("Rn", Rn), ("M", kal.M), ("P0", (kal.P + kal.P.T) / 2)):
+            values.update({f"{name}_{i + 1}{j + 1}": float(mat[i, j]) for i in range(mat.shape[0])
+                           for j in range(mat.shape[1])})
+        values.update({f"Bd_{i + 1}": float(Bd[i, 0]) for i in range(4)})
+        designed[d["kalman_component"]] = values
+    for inst, values in designed.items():
+        for name, value in values.items():
+            scenario.components[inst].values.setdefault(name, value)
+    return designed
+
+
+def _matrix(value, n, key, scenario):
+    a = np.atleast_1d(np.array(value, dtype=float))
+    if a.shape == (n,):
+        a = np.diag(a)
+    elif n == 1 and a.shape == (1,):
+        a = a.reshape(1, 1)
+    if a.shape != (n, n):
+        raise scenario.error(key.split(".")[-1], f"{key} must be a list of {n} diagonal entries or a {n}x{n} matrix")
+    return a
+
+
+def metric_variables(scenario):
+    m = scenario.metrics
+    names = []
+    if "plant" in m:
+        names += [(m["plant"], s) for s in STATE_NAMES]
+    if "estimate" in m:
+        names += [(m["estimate"], s) for s in STATE_NAMES]
+    if "measured" in m:
+        names += [(m["measured"], ch) for ch in MEASURED_CHANNELS.values()]
+    if "torque" in m:
+        names.append(tuple(m["torque"].split(".", 1)))
+    return names
+
+
+def compute_metrics(scenario, time, signals):
+    m = scenario.metrics
+    out = {}
+    h = scenario.step_s
+    if "plant" in m:
+        p = m["plant"]
+        dev = {"q1": signals[f"{p}.q1"] - math.pi / 2, "q2": signals[f"{p}.q2"],
+               "qd1": signals[f"{p}.qd1"], "qd2": signals[f"{p}.qd2"]}
+        for s, v in dev.items():
+            out[f"rms_{s}"] = float(np.sqrt(np.mean(v ** 2)))
+            out[f"max_abs_{s}"] = float(np.max(np.abs(v)))
+        out["rms_state"] = float(np.sqrt(np.mean(sum(v ** 2 for v in dev.values()))))
+        limit = float(m.get("balance_limit_rad", math.pi / 4))
+        finite = all(np.all(np.isfinite(v)) for v in dev.values())
+        out["balanced"] = bool(finite and out["max_abs_q1"] <= limit and out["max_abs_q2"] <= limit)
+        if "estimate" in m:
+            errs = [signals[f"{m['estimate']}.{s}"] - signals[f"{p}.{s}"] for s in STATE_NAMES]
+            for s, e in zip(STATE_NAMES, errs):
+                out[f"rms_estimation_error_{s}"] = float(np.sqrt(np.mean(e ** 2)))
+            out["rms_estimation_error"] = float(np.sqrt(np.mean(sum(e ** 2 for e in errs))))
+    if "torque" in m:
+        u = signals[m["torque"]]
+        held = u[:-1]  # u_k is held over [t_k, t_k + h]
+        out["integral_u2"] = float(np.sum(held ** 2) * h)
+        out["rms_u"] = float(np.sqrt(np.mean(held ** 2)))
+        out["max_abs_u"] = float(np.max(np.abs(u)))
+        out["total_variation_u"] = float(np.sum(np.abs(np.diff(u))))
+    return out
+
+
+def write_csv(path, time, signals):
+    """fmpy-compatible CSV: quoted header names, time first, full precision."""
+    names = list(signals)
+    data = np.column_stack([time] + [signals[n] for n in names]) if len(time) else np.zeros((0, len(names) + 1))
+    tmp = Path(f"{path}.tmp")
+    with open(tmp, "w") as f:
+        f.write(",".join(f'"{n}"' for n in ["time"] + names) + "\n")
+        for row in data:
+            f.write(",".join(repr(float(v)) for v in row) + "\n")
+    os.replace(tmp, path)
+
+
+def write_json(path, obj):
+    tmp = Path(f"{path}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=False, mode=None, warn=print):
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, overrides)
+    if mode:
+        scenario.mode = mode
+    apply_design(scenario)
+    for var in metric_variables(scenario):
+        if scenario.record and var not in scenario.record:
+            scenario.record.append(var)
+    recorder = Recorder()
+    observers = [recorder] + ([Progress()] if progress else [])
+    master = Master(scenario, observers=observers, warn=warn)
+    master.manipulators.append(TimedEvents(scenario, master.instances))
+    status, error = "ok", ""
+    t0 = _time.perf_counter()
+    try:
+        master.run()
+    except SimulationError as exc:
+        status, error = "failed", str(exc)
+    wall = _time.perf_counter() - t0
+    time, signals = recorder.arrays()
+    result = RunResult(scenario, time, signals, status=status, error=error, wall_s=wall)
+    if len(time):
+        result.metrics = compute_metrics(scenario, time, signals)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        write_csv(out / "timeseries.csv", time, signals)
+        write_json(out / "metrics.json", {"scenario": str(scenario.path), "title": scenario.title,
+                                          "mode": scenario.mode, "status": status, "error": error,
+                                          "steps_recorded": len(time), "wall_s": wall, "metrics": result.metrics})
+        result.files = [out / "timeseries.csv", out / "metrics.json"]
+        if plot and len(time):
+            from pendubot import plots
+            result.files += plots.scenario_figures(result, out)
+    return result
