@@ -14,7 +14,7 @@ $(BIN)/pendubot: pyproject.toml
 install: $(BIN)/pendubot
 
 run: install
-	$(BIN)/pendubot demo --out results/demo
+	$(BIN)/pendubot paper --out results/paper
 
 test: install
 	$(BIN)/python -m pytest -q

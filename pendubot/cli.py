@@ -1,6 +1,7 @@
-"""Command line: `pendubot build | design | demo` (see README.md)."""
+"""Command line: `pendubot run | paper | list | build | design` (see README.md)."""
 import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -25,9 +26,71 @@ def cmd_design(args):
         print("wrote", design.write_kalman_defaults(ROOT))
 
 
-def cmd_demo(args):
-    from pendubot import demo
-    demo.run_demo(args.out)
+SCENARIO_DIR = ROOT / "scenarios"
+PAPER_RUNS = (("lqr_nominal", "LQR, no noise"), ("lqr_noisy", "LQR, noisy states (no filter)"),
+              ("lqg", "LQG (Kalman + LQR)"), ("lqg_torque_disturbance", "LQG + torque disturbance"))
+TABLE_METRICS = ("balanced", "max_abs_q1", "rms_state", "rms_estimation_error", "rms_u", "max_abs_u",
+                 "integral_u2", "total_variation_u")
+
+
+def _parse_sets(pairs):
+    values = {}
+    for pair in pairs or []:
+        key, sep, text = pair.partition("=")
+        if not sep or "." not in key:
+            raise ValueError(f"--set {pair!r}: write instance.variable=value, e.g. --set noise.seed=3")
+        try:
+            values[key.strip()] = int(text) if text.strip().lstrip("+-").isdigit() else float(text)
+        except ValueError:
+            raise ValueError(f"--set {pair!r}: the value must be a number") from None
+    return values
+
+
+def _report(result):
+    print(f"{result.scenario.path.name}: {result.status}, {len(result.time)} points, {result.wall_s:.2f} s wall")
+    if result.error:
+        print(f"  error: {result.error}", file=sys.stderr)
+    for f in result.files:
+        print(f"  wrote {f}")
+
+
+def cmd_run(args):
+    from pendubot.runner import run_scenario
+    result = run_scenario(args.scenario, out_dir=args.out, overrides=_parse_sets(args.set), plot=args.plot,
+                          progress=sys.stderr.isatty(), mode=args.mode)
+    _report(result)
+    for key in TABLE_METRICS:
+        if key in result.metrics:
+            print(f"  {key:22s} {result.metrics[key]:.6g}")
+    return 0 if result.status == "ok" else 1
+
+
+def cmd_paper(args):
+    """Run the paper's comparison and write its Figures 4 to 9 and a metrics table."""
+    from pendubot import plots
+    from pendubot.runner import run_scenario, write_json
+    out = Path(args.out)
+    results = {}
+    for name, label in PAPER_RUNS:
+        results[name] = run_scenario(SCENARIO_DIR / f"{name}.toml", out_dir=out / name, plot=True)
+        _report(results[name])
+    files = plots.paper_figures(results["lqr_noisy"], results["lqg"], out)
+    table = {name: {"label": label, "status": results[name].status, **results[name].metrics}
+             for name, label in PAPER_RUNS}
+    write_json(out / "metrics_table.json", table)
+    print(f"\n{'metric':22s}" + "".join(f"{n:>24s}" for n, _ in PAPER_RUNS))
+    for key in TABLE_METRICS:
+        print(f"{key:22s}" + "".join(f"{float(table[n].get(key, float('nan'))):24.4g}" for n, _ in PAPER_RUNS))
+    for f in files + [out / "metrics_table.json"]:
+        print(f"wrote {f}")
+    return 0 if all(r.status == "ok" for r in results.values()) else 1
+
+
+def cmd_list(args):
+    import tomllib
+    for path in sorted(SCENARIO_DIR.glob("*.toml")):
+        data = tomllib.loads(path.read_text())
+        print(f"{path.relative_to(ROOT)}: {data.get('title', '')}")
 
 
 def main(argv=None):
@@ -40,16 +103,28 @@ def main(argv=None):
     p.add_argument("--write-defaults", action="store_true",
                    help="regenerate controller_src/pendubot_kalman_defaults.py (then run `pendubot build`)")
     p.set_defaults(func=cmd_design)
-    p = sub.add_parser("demo", help="closed-loop LQG demo through the four FMUs, with plots")
-    p.add_argument("--out", default="results/demo")
-    p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("run", help="run one scenario file")
+    p.add_argument("scenario", help="a scenario TOML file, e.g. scenarios/lqg.toml")
+    p.add_argument("--out", default=None, help="folder for timeseries.csv, metrics.json and plots")
+    p.add_argument("--plot", action="store_true", help="also write PNG figures (needs --out)")
+    p.add_argument("--set", action="append", metavar="INST.VAR=VALUE", help="override a parameter or start value")
+    p.add_argument("--mode", choices=("sampled-data", "jacobi"), default=None, help="override experiment.mode")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("paper", help="the paper's comparison: all shipped scenarios, Figures 4-9, metrics table")
+    p.add_argument("--out", default="results/paper")
+    p.set_defaults(func=cmd_paper)
+    p = sub.add_parser("list", help="list the shipped scenarios")
+    p.set_defaults(func=cmd_list)
     args = parser.parse_args(argv)
+    if getattr(args, "plot", False) and not args.out:
+        parser.error("--plot needs --out DIR")
+    from pendubot.master import SimulationError
+    from pendubot.scenario import ScenarioError
     try:
-        args.func(args)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
+        return args.func(args) or 0
+    except (ScenarioError, SimulationError, ValueError, FileNotFoundError) as exc:
         print(f"pendubot {args.command}: {exc}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":
