@@ -36,7 +36,10 @@ class Instance:
 
     def __init__(self, name, path):
         self.name, self.path = name, path
-        self.description = read_model_description(str(path))
+        try:
+            self.description = read_model_description(str(path))
+        except Exception as exc:
+            raise ScenarioError(f"component {name}: {path} is not a valid FMU ({exc})") from None
         if self.description.coSimulation is None:
             raise ScenarioError(f"component {name}: {path.name} is not a co-simulation FMU")
         if self.description.fmiVersion != "2.0":
@@ -147,7 +150,9 @@ class Master:
             inst = self.instances[name]
             for var_name in comp.values:
                 v = inst.variable(var_name, sc, var_name)
-                if v.causality not in ("parameter", "input") and v.initial not in ("exact", "approx"):
+                settable = v.causality in ("parameter", "input") or (
+                    v.causality == "local" and v.initial in ("exact", "approx"))
+                if not settable:
                     raise sc.error(var_name, f"components.{name}.values.{var_name}: {var_name} is {v.causality} "
                                              "and cannot be set; set parameters and inputs only")
                 if (name, var_name) in targets:

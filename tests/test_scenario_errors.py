@@ -1,0 +1,206 @@
+"""Mistakes in scenario files get errors that name the file, the line and what to change; nothing runs.
+Also: the runner drives FMUs that are not ours (a small pythonfmu FMU built here)."""
+import textwrap
+
+import numpy as np
+import pytest
+
+from pendubot import FMU_DIR
+from pendubot.master import Master
+from pendubot.runner import run_scenario
+from pendubot.scenario import ScenarioError, load_scenario
+
+BASE = f"""
+connections = [CONNECTIONS]
+
+[experiment]
+start_s = 0.0
+stop_s = 0.5
+step_s = 0.01
+
+[components.plant]
+fmu = "{FMU_DIR}/PendubotPlant.fmu"
+
+[components.lqr]
+fmu = "{FMU_DIR}/LqrGain.fmu"
+
+[components.noise]
+fmu = "{FMU_DIR}/NoiseSource.fmu"
+"""
+LOOP = ['"plant.q1 -> lqr.q1"', '"plant.q2 -> lqr.q2"', '"plant.qd1 -> lqr.qd1"', '"plant.qd2 -> lqr.qd2"',
+        '"lqr.tau -> plant.tau"']
+
+
+def write(tmp_path, connections=LOOP, extra="", name="s.toml"):
+    path = tmp_path / name
+    path.write_text(BASE.replace("CONNECTIONS", ",\n  ".join(connections)) + textwrap.dedent(extra))
+    return path
+
+
+def check(tmp_path, match, **kw):
+    path = write(tmp_path, **kw)
+    with pytest.raises(ScenarioError, match=match) as info:
+        Master(load_scenario(path), warn=lambda m: None)
+    assert str(path) in str(info.value)
+    return str(info.value)
+
+
+def test_unknown_fmu_file(tmp_path):
+    msg = check(tmp_path, "not found", extra='[components.x]\nfmu = "nope/Missing.fmu"\n')
+    assert "line" in msg and "pendubot build" in msg
+
+
+def test_unknown_variable_names_the_line_and_suggests(tmp_path):
+    msg = check(tmp_path, "has no variable 'Q1'", connections=LOOP[1:] + ['"plant.Q1 -> lqr.q1"'])
+    assert "did you mean 'q1'" in msg
+    line = int(msg.split(", line ")[1].split(":")[0])
+    assert "plant.Q1" in (tmp_path / "s.toml").read_text().splitlines()[line - 1]
+
+
+def test_connecting_two_outputs(tmp_path):
+    check(tmp_path, "two outputs", connections=LOOP + ['"plant.q1 -> lqr.tau"'])
+
+
+def test_output_into_parameter(tmp_path):
+    check(tmp_path, "parameter; set parameters under", connections=LOOP + ['"plant.q1 -> lqr.K1"'])
+
+
+def test_starting_at_an_input(tmp_path):
+    check(tmp_path, "not an output", connections=LOOP + ['"lqr.q1 -> noise.u1"'])
+
+
+def test_input_connected_twice(tmp_path):
+    check(tmp_path, "connected twice", connections=LOOP + ['"plant.q1 -> lqr.q2"'])
+
+
+def test_algebraic_loop_is_named(tmp_path):
+    # lqr.tau feeds noise.u1 and noise.y1 feeds lqr.q1: both are direct feedthrough, so neither can go first
+    loop = [c for c in LOOP if "lqr.q1" not in c] + ['"lqr.tau -> noise.u1"', '"noise.y1 -> lqr.q1"']
+    msg = check(tmp_path, "algebraic loop", connections=loop)
+    assert "lqr -> noise -> lqr" in msg or "noise -> lqr -> noise" in msg
+
+
+def test_unknown_key_and_misplaced_connections(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE.replace("connections = [CONNECTIONS]\n", "") + "connections = []\n")
+    with pytest.raises(ScenarioError, match="before the first"):
+        load_scenario(path)
+
+
+def test_bad_experiment_values(tmp_path):
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace("step_s = 0.01", "step_s = 0.03"))
+    with pytest.raises(ScenarioError, match="whole number of steps"):
+        load_scenario(path)
+    path.write_text(path.read_text().replace("step_s = 0.03", "step_s = -1"))
+    with pytest.raises(ScenarioError, match="must be positive"):
+        load_scenario(path)
+
+
+def test_setting_an_output_is_refused(tmp_path):
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace('PendubotPlant.fmu"', 'PendubotPlant.fmu"\nvalues = { energy = 1.0 }'))
+    with pytest.raises(ScenarioError, match="energy is output and cannot be set"):
+        Master(load_scenario(path), warn=lambda m: None)
+
+
+def test_unconnected_input_warns(tmp_path):
+    warnings = []
+    Master(load_scenario(write(tmp_path)), warn=warnings.append)
+    assert any("noise.u1 is not connected" in w for w in warnings)
+
+
+def test_unknown_override(tmp_path):
+    with pytest.raises(ScenarioError, match="unknown component 'plnt'"):
+        load_scenario(write(tmp_path), overrides={"plnt.m1": 1.0})
+
+
+# --- a foreign FMU (not one of ours), built with pythonfmu here -------------------------------------------------
+FOREIGN = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.default_experiment import DefaultExperiment
+
+
+class ForeignCounter(Fmi2Slave):
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=STEP)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x = 0.0
+        self.n = 0
+        self.fail_at = 1e9
+        self.register_variable(Real("x", causality=Fmi2Causality.input))
+        self.register_variable(Integer("n", causality=Fmi2Causality.input, variability=Fmi2Variability.discrete))
+        self.register_variable(Real("fail_at", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable))
+        self.y = 0.0
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+
+    def do_step(self, t, h):
+        if t >= self.fail_at - 1e-12:
+            self.log("ForeignCounter refuses to step past fail_at")
+            return False
+        self.y += self.x * h
+        return True
+'''
+
+
+@pytest.fixture(scope="module")
+def foreign_fmus(tmp_path_factory):
+    from pythonfmu import FmuBuilder
+    out = {}
+    for name, step, variable in (("free", 0.01, True), ("fixed", 0.02, False)):
+        d = tmp_path_factory.mktemp(f"foreign_{name}")
+        script = d / f"foreign_counter_{name}.py"
+        script.write_text(FOREIGN.replace("STEP", str(step)).replace("ForeignCounter", f"ForeignCounter{name}"))
+        out[name] = FmuBuilder.build_FMU(script, dest=d, canHandleVariableCommunicationStepSize=variable)
+    return out
+
+
+def foreign_scenario(tmp_path, fmu, connections, values=""):
+    path = tmp_path / "foreign.toml"
+    path.write_text(textwrap.dedent(f"""
+        connections = [{", ".join(f'"{c}"' for c in connections)}]
+        record = ["counter.y", "plant.q1"]
+        [experiment]
+        stop_s = 1.0
+        step_s = 0.01
+        [components.plant]
+        fmu = "{FMU_DIR}/PendubotPlant.fmu"
+        values = {{ q1_0 = 1.6 }}
+        [components.counter]
+        fmu = "{fmu}"
+        values = {{ n = 0 {values} }}
+    """))
+    return path
+
+
+def test_runner_drives_a_foreign_fmu(tmp_path, foreign_fmus):
+    """counter.y integrates plant.q1: y(t_k) = sum of q1(t_j) * h for j < k (explicit Euler on the samples)."""
+    result = run_scenario(foreign_scenario(tmp_path, foreign_fmus["free"], ["plant.q1 -> counter.x"]),
+                          warn=lambda m: None)
+    assert result.status == "ok", result.error
+    q1, y = result.signals["plant.q1"], result.signals["counter.y"]
+    np.testing.assert_allclose(y[1:], np.cumsum(q1[:-1]) * 0.01, rtol=0, atol=1e-12)
+
+
+def test_type_mismatch(tmp_path, foreign_fmus):
+    path = foreign_scenario(tmp_path, foreign_fmus["free"], ["plant.q1 -> counter.n"])
+    with pytest.raises(ScenarioError, match="type mismatch, Real -> Integer"):
+        Master(load_scenario(path), warn=lambda m: None)
+
+
+def test_step_the_fmu_refuses(tmp_path, foreign_fmus):
+    path = foreign_scenario(tmp_path, foreign_fmus["fixed"], ["plant.q1 -> counter.x"])
+    with pytest.raises(ScenarioError, match="fixed step 0.02 s"):
+        Master(load_scenario(path), warn=lambda m: None)
+
+
+def test_fmu_error_stops_the_run_and_keeps_the_record(tmp_path, foreign_fmus):
+    path = foreign_scenario(tmp_path, foreign_fmus["free"], ["plant.q1 -> counter.x"], values=", fail_at = 0.5")
+    out = tmp_path / "out"
+    result = run_scenario(path, out_dir=out, warn=lambda m: None)
+    assert result.status == "failed"
+    assert "FMU counter" in result.error and "doStep at t = 0.5" in result.error and "refuses" in result.error
+    assert len(result.time) == 51 and result.time[-1] == pytest.approx(0.5)
+    from fmpy.util import read_csv
+    assert len(read_csv(str(out / "timeseries.csv"))) == 51
