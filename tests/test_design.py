@@ -173,20 +173,16 @@ def test_discrete_observer_poles_mirror_unstable_poles(model):
     np.testing.assert_allclose(mags, expected, rtol=0, atol=1e-4)
 
 
-def test_kalman_defaults_file_in_sync():
-    # reference: pendubot.design.kalman_defaults_source() (the generator) vs the committed file, text equality
-    text = (ROOT / design.KALMAN_DEFAULTS_PATH).read_text()
-    assert text == design.kalman_defaults_source(), (
-        "controller_src/pendubot_kalman_defaults.py is stale: regenerate it with `pendubot design`")
-
-
 def test_kalman_defaults_values():
-    # reference: paper_design() and the paper's Qn, Rn-for-L; the defaults the KalmanEstimator FMU starts from
+    # reference: paper_design() and the paper's Qn, Rn-for-L; the defaults the KalmanEstimator FMU starts from.
+    # Numeric (1e-12), not text, comparison: another LAPACK may change the last printed digit.
     from controller_src import pendubot_kalman_defaults as kd
     d = design.paper_design()
-    np.testing.assert_allclose(kd.AD, d["Ad"], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(kd.BD, d["Bd"], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(kd.M, d["M"], rtol=0, atol=1e-15)
+    stale = "controller_src/pendubot_kalman_defaults.py is stale: run `pendubot design --write-defaults`, then `pendubot build`"
+    np.testing.assert_allclose(kd.AD, d["Ad"], rtol=0, atol=1e-12, err_msg=stale)
+    np.testing.assert_allclose(kd.BD, d["Bd"], rtol=0, atol=1e-12, err_msg=stale)
+    np.testing.assert_allclose(kd.M, d["M"], rtol=0, atol=1e-12, err_msg=stale)
+    np.testing.assert_allclose(kd.P0, (d["P"] + d["P"].T) / 2, rtol=0, atol=1e-12, err_msg=stale)
     assert np.array_equal(np.array(kd.P0), np.array(kd.P0).T), "P0 not exactly symmetric"
     assert np.array_equal(kd.QN, QN) and np.array_equal(kd.RN, RN_FOR_L) and kd.TS_S == 0.01
     np.testing.assert_allclose(d["K"], PAPER_K, rtol=5e-5)
