@@ -1,0 +1,13 @@
+"""The FmuHarness example in README.md runs as written (against the committed fmus/)."""
+import re
+
+from pendubot import FMU_DIR, ROOT
+
+
+def test_readme_harness_example_runs(monkeypatch):
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"    from pendubot.harness import FmuHarness\n(?:    .*\n)+", text).group(0)
+    code = "\n".join(line[4:] for line in block.splitlines())
+    monkeypatch.chdir(ROOT)
+    assert (FMU_DIR / "LqrGain.fmu").is_file()
+    exec(compile(code, "README.md", "exec"), {})
