@@ -62,9 +62,10 @@ def covariance_problems(name, a, allow_semidefinite=False):
     flat = [x for row in a for x in row]
     if not all(math.isfinite(x) for x in flat):
         return [f"{name} has a non-finite entry; give finite numbers"]
+    scale = max(abs(x) for x in flat)
     for i in range(n):
         for j in range(i):
-            if abs(a[i][j] - a[j][i]) > 1e-12 * max(1.0, abs(a[i][j]), abs(a[j][i])):
+            if abs(a[i][j] - a[j][i]) > 1e-12 * scale:
                 return [f"{name} is not symmetric: {name}_{i + 1}{j + 1} = {a[i][j]} but "
                         f"{name}_{j + 1}{i + 1} = {a[j][i]}; set both to the same value"]
     # a semidefinite matrix passes the Cholesky test after a tiny diagonal shift

@@ -54,6 +54,7 @@ class KalmanEstimator(Fmi2Slave):
                      variability="fixed")
         self._filter = None
         self._cache = (None, None)
+        self.refresh_outputs()
 
     def _matrix(self, key):
         return [[float(getattr(self, name)) for name in row] for row in MATRICES[key][0]]

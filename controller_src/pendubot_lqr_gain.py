@@ -29,6 +29,7 @@ class LqrGain(Fmi2Slave):
         self.real("q1_op", math.pi / 2, "parameter", "operating point of q1 (upright: pi/2)", "rad")
         self.real("q2_op", 0.0, "parameter", "operating point of q2", "rad")
         self.real("tau_max", 1000.0, "parameter", "saturation: tau is clipped to [-tau_max, tau_max]", "N.m")
+        self.refresh_outputs()
 
     def _gains(self):
         return [float(getattr(self, f"K{i}")) for i in range(1, 5)]

@@ -24,6 +24,7 @@ class NoiseSource(Fmi2Slave):
         self.integer("seed", 1, "parameter", "seed of the random generator; the same seed gives the same samples",
                      variability="fixed")
         self._noise = noise.GaussianNoise(1, CHANNELS)
+        self.refresh_outputs()
 
     def _variances(self):
         return [float(getattr(self, f"variance{i}")) for i in range(1, CHANNELS + 1)]

@@ -35,6 +35,7 @@ class GuardedSlave(_PythonFmuSlave):
         self._phase = "instantiated"
         self._problems = []      # parameter problems found at initialization or after a tunable change
         self._parameters_dirty = False
+        self._state_ready = False  # initialize_state has run (it is deferred while the parameters are invalid)
         self._next_time = None
 
     # --- declaring variables -------------------------------------------------------------------------------
@@ -63,6 +64,14 @@ class GuardedSlave(_PythonFmuSlave):
         if unit:
             self.units[name] = unit
         self.register_variable(var)
+
+    def refresh_outputs(self):
+        """Evaluate every output once; call it at the end of __init__. The build writes an output's start value
+        from its attribute, so this makes the declared start (initial="exact") the value the output really has
+        after initialization with the default parameters."""
+        for var in self.vars.values():
+            if var.causality == Fmi2Causality.output:
+                var.getter()
 
     def _set_parameter(self, name, value):
         setattr(self, name, value)
@@ -103,13 +112,17 @@ class GuardedSlave(_PythonFmuSlave):
         self._phase = "stepping"
         self._next_time = getattr(self, "_start_time", 0.0)
         self._check_parameters()
+        self._initialize_if_valid()
+        for problem in self._problems:
+            self.error(problem)
+
+    def _initialize_if_valid(self):
         if not self._problems:
             try:
                 self.initialize_state()
+                self._state_ready = True
             except Exception as exc:
                 self._problems = [f"initialization failed: {exc!r}"]
-        for problem in self._problems:
-            self.error(problem)
 
     def do_step(self, current_time, step_size):
         try:
@@ -132,7 +145,10 @@ class GuardedSlave(_PythonFmuSlave):
         if self._parameters_dirty:  # a tunable parameter was set during the run
             self._check_parameters()
             if not self._problems:
-                self.apply_parameters()
+                if self._state_ready:
+                    self.apply_parameters()
+                else:  # initialization was refused; the parameters are valid now, so initialize from them
+                    self._initialize_if_valid()
         problems = self._problems + self.input_problems()
         if problems:
             for problem in problems:
@@ -157,7 +173,8 @@ class GuardedSlave(_PythonFmuSlave):
         try:
             values = {v.name: getattr(self, v.name) for v in self.vars.values()}
             return {"variables": values, "phase": self._phase, "next_time": self._next_time,
-                    "problems": list(self._problems), "internal": self.internal_state()}
+                    "problems": list(self._problems), "dirty": self._parameters_dirty,
+                    "ready": self._state_ready, "internal": self.internal_state()}
         except Exception as exc:
             self.error(f"getFMUstate failed: {exc!r}")
             return {}
@@ -168,7 +185,7 @@ class GuardedSlave(_PythonFmuSlave):
                 setattr(self, name, value)
             self._phase, self._next_time = state["phase"], state["next_time"]
             self._problems = list(state["problems"])
-            self._parameters_dirty = False
+            self._parameters_dirty, self._state_ready = state["dirty"], state["ready"]
             self.restore_internal_state(state["internal"])
         except Exception as exc:
             self.error(f"setFMUstate with an invalid state ({exc!r}); pass a state this FMU saved")

@@ -8,7 +8,8 @@
         print(fmu.messages)                    # (status, text) pairs from the FMU's logger
 
 Works with any FMI 2.0 co-simulation FMU (fmpy's FMU2Slave underneath). Time comes from an integer step
-counter, t = start + k * step.
+counter, t = start + k * step. After an fmi2Fatal (pythonfmu then drops the Python instance) the harness stops
+calling the instance: set/get raise RuntimeError, do_step returns 4, close() leaks it rather than crash the process.
 """
 import math
 from ctypes import byref
@@ -30,9 +31,19 @@ class FmuHarness:
         self.path = Path(path)
         self.description = read_model_description(str(self.path))
         self._own_dir = unzip_dir is None
-        self.unzip_dir = extract(str(self.path), unzipdir=unzip_dir)
+        if unzip_dir is not None and (Path(unzip_dir) / "modelDescription.xml").exists():
+            # a folder this FMU was already extracted to (e.g. by another instance, which shares its binary):
+            # extracting again would overwrite a shared library that is loaded in this process
+            found = read_model_description(str(unzip_dir)).guid
+            if found != self.description.guid:
+                raise ValueError(f"{unzip_dir} holds another FMU (guid {found}, not {self.description.guid}); "
+                                 "pass an empty folder or the folder this FMU was extracted to")
+            self.unzip_dir = str(unzip_dir)
+        else:
+            self.unzip_dir = extract(str(self.path), unzipdir=unzip_dir)
         self.variables = {v.name: v for v in self.description.modelVariables}
         self.messages = []
+        self.fatal = False  # set on fmi2Fatal: pythonfmu has then dropped the instance, and calls on it can crash
         self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.description.coSimulation.modelIdentifier,
                              instanceName=instance_name or self.path.stem)
@@ -54,6 +65,7 @@ class FmuHarness:
 
     # called with (componentEnvironment, instanceName, status, category, message)
     def _log(self, env, instance, status, category, message):
+        self.fatal = self.fatal or status == 4
         self.messages.append((STATUS_NAMES.get(status, str(status)), message.decode(errors="replace")))
 
     @property
@@ -74,7 +86,13 @@ class FmuHarness:
         except KeyError:
             raise KeyError(f"{self.path.name} has no variable {name!r}; it has {sorted(self.variables)}") from None
 
+    def _check_alive(self):
+        if self.fatal:
+            raise RuntimeError(f"{self.path.name} failed with fmi2Fatal ({self.errors()[-1:]}); the instance is gone, "
+                               "and calling it could crash the process")
+
     def set(self, **values):
+        self._check_alive()
         for name, value in values.items():
             v = self.variable(name)
             if v.type == "Real":
@@ -88,6 +106,7 @@ class FmuHarness:
 
     def get(self, *names):
         """One value for one name, a list for several."""
+        self._check_alive()
         values = []
         for name in names:
             v = self.variable(name)
@@ -109,9 +128,12 @@ class FmuHarness:
 
     def do_step(self, current_time, step_size):
         """Raw doStep returning the FMI status code (no exception on non-OK)."""
+        if self.fatal:
+            return 4  # fmi2Fatal, without calling the destroyed instance
         try:
             return self.fmu.fmi2DoStep(self.fmu.component, current_time, step_size, True)
         except FMICallException as exc:
+            self.fatal = self.fatal or exc.status == 4
             return exc.status
 
     def errors(self):
@@ -121,6 +143,8 @@ class FmuHarness:
         if self._freed:
             return
         self._freed = True
+        if self.fatal:  # terminate or free on an instance that failed fatally can crash the process: leak it
+            return
         try:
             self.fmu.terminate()
         finally:

@@ -41,14 +41,16 @@ class PendubotPlant(Fmi2Slave):
             self.real(name, start, "parameter", f"initial value of {name[:-2]}", unit, variability="fixed")
         self.integer("substeps", 10, "parameter", "RK4 substeps per communication step (>= 1)", variability="fixed")
         self._s = self._initial_state()
+        self.refresh_outputs()
 
     def _state_getter(self, name):
         index = STATE_NAMES.index(name)
         return lambda: self._current_state()[index]
 
     def _current_state(self):
-        # before exitInitializationMode the outputs follow the initial-state parameters
-        return self._s if self._phase in ("stepping", "terminated") else self._initial_state()
+        # until the state is initialized (exitInitializationMode with valid parameters) the outputs follow the
+        # initial-state parameters
+        return self._s if self._state_ready else self._initial_state()
 
     def _initial_state(self):
         return (float(self.q1_0), float(self.q2_0), float(self.qd1_0), float(self.qd2_0))

@@ -1,0 +1,320 @@
+"""Bad input per FMU: non-finite inputs, invalid parameters, bad steps, calls in the wrong phase.
+
+Expected behaviour (DESIGN.md section 5, pendubot/fmi_base.py): the doStep is refused with fmi2Discard (2), an
+error message says what is wrong (checked by key words), nothing escapes as fmi2Fatal, the instance keeps its
+state (a later valid step continues exactly like a run that never saw the bad input), and it still terminates
+and frees cleanly. The last test repeats the cases in a separate process to prove that the host survives them.
+"""
+import math
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from pendubot.build import FMU_SOURCES
+
+MODELS = tuple(source.model for source in FMU_SOURCES)
+STEP_S = 0.01
+DISCARD = 2
+INPUTS = {
+    "PendubotPlant": ("tau",),
+    "NoiseSource": ("u1", "u2", "u3", "u4"),
+    "KalmanEstimator": ("y1", "y2", "u"),
+    "LqrGain": ("q1", "q2", "qd1", "qd2"),
+}
+OUTPUTS = {
+    "PendubotPlant": ("q1", "q2", "qd1", "qd2", "energy"),
+    "NoiseSource": ("y1", "y2", "y3", "y4"),
+    "KalmanEstimator": ("q1", "qd1", "q2", "qd2"),
+    "LqrGain": ("tau",),
+}
+GOOD_INPUTS = {
+    "PendubotPlant": dict(tau=0.01),
+    "NoiseSource": dict(u1=0.1, u2=0.2, u3=0.3, u4=0.4),
+    "KalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, u=0.05),
+    "LqrGain": dict(q1=math.pi / 2 + 0.01, q2=0.0, qd1=0.02, qd2=0.0),
+}
+NOISY = dict(variance1=1e-2, variance2=1e-2, variance3=1e-2, variance4=1e-2)  # so a lost draw would show
+START = {"PendubotPlant": dict(q1_0=math.pi / 2 + 0.05), "NoiseSource": NOISY,
+         "KalmanEstimator": dict(gain_mode=1), "LqrGain": {}}
+
+
+def new_messages(fmu, mark):
+    return [text for status, text in fmu.messages[mark:]]
+
+
+def assert_refused(fmu, status, mark, *keywords):
+    """status is fmi2Discard and one new message has all the key words; nothing was fatal."""
+    assert status == DISCARD, f"status {status}, messages {new_messages(fmu, mark)}"
+    texts = new_messages(fmu, mark)
+    assert any(all(word.lower() in text.lower() for word in keywords) for text in texts), (keywords, texts)
+    assert_not_fatal(fmu)
+
+
+def assert_not_fatal(fmu):
+    assert not [m for m in fmu.messages if m[0] == "fatal" or "Fatal py exception" in m[1]], fmu.messages
+
+
+def close_cleanly(fmu):
+    fmu.close()  # terminate + free; raises if either fails
+    assert_not_fatal(fmu)
+
+
+def run_steps(fmu, model, k_from, k_to):
+    out = []
+    for k in range(k_from, k_to):
+        fmu.set(**GOOD_INPUTS[model])
+        assert fmu.do_step(k * STEP_S, STEP_S) == 0, fmu.errors()
+        out.append(fmu.get(*OUTPUTS[model]))
+    return out
+
+
+def reference_run(open_fmu, model, parameters, steps):
+    fmu = open_fmu(model, instance_name=f"{model}_reference")
+    fmu.initialize(**parameters)
+    return run_steps(fmu, model, 0, steps)
+
+
+# --- non-finite inputs ---------------------------------------------------------------------------------------
+
+NONFINITE_INPUT_CASES = [(m, name, value) for m in MODELS for name in INPUTS[m]
+                         for value in (math.nan, math.inf, -math.inf)]
+
+
+@pytest.mark.parametrize("model,name,value", NONFINITE_INPUT_CASES,
+                         ids=[f"{m}-{n}-{v}" for m, n, v in NONFINITE_INPUT_CASES])
+def test_nonfinite_input_refuses_the_step_and_loses_nothing(open_fmu, model, name, value):
+    expected = reference_run(open_fmu, model, START[model], 3)
+    fmu = open_fmu(model)
+    fmu.initialize(**START[model])
+    assert run_steps(fmu, model, 0, 1) == expected[:1]
+    fmu.set(**{name: value})
+    mark = len(fmu.messages)
+    assert_refused(fmu, fmu.do_step(STEP_S, STEP_S), mark, f"input {name} = {value}", "not finite")
+    # a valid input at the same communication point continues as if the bad one had never been there
+    assert run_steps(fmu, model, 1, 3) == expected[1:]
+    close_cleanly(fmu)
+
+
+# --- invalid parameters --------------------------------------------------------------------------------------
+
+PARAMETER_CASES = [  # (model, parameters, key words of the message)
+    *[("PendubotPlant", {name: value}, [f"parameter {name} = {value}", "must be positive"])
+      for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2") for value in (0.0, -0.1)],
+    ("PendubotPlant", dict(m1=math.nan), ["parameter m1 = nan", "not finite"]),
+    ("PendubotPlant", dict(I2=math.inf), ["parameter I2 = inf", "not finite"]),
+    ("PendubotPlant", dict(g=-9.81), ["parameter g = -9.81", "must not be negative"]),
+    ("PendubotPlant", dict(b2=-0.01), ["parameter b2 = -0.01", "must not be negative"]),
+    ("PendubotPlant", dict(tau_max=0.0), ["tau_max = 0.0", "must be positive"]),
+    ("PendubotPlant", dict(substeps=0), ["substeps = 0", "at least 1"]),
+    ("PendubotPlant", dict(q1_0=math.nan), ["parameter q1_0 = nan", "not finite"]),
+    *[("NoiseSource", {f"variance{i}": -1e-3}, [f"variance{i} = -0.001", "finite number >= 0"]) for i in range(1, 5)],
+    ("NoiseSource", dict(variance2=math.nan), ["variance2 = nan", "finite number >= 0"]),
+    ("NoiseSource", dict(variance3=math.inf), ["variance3 = inf", "finite number >= 0"]),
+    ("KalmanEstimator", dict(P0_11=-1e-3), ["P0 is not positive definite"]),
+    ("KalmanEstimator", dict(P0_11=1e-4, P0_22=1e-4, P0_12=1e-3, P0_21=1e-3), ["P0 is not positive definite"]),
+    ("KalmanEstimator", dict(P0_12=1e-3), ["P0 is not symmetric", "P0_21", "P0_12"]),
+    ("KalmanEstimator", dict(Rn_11=0.0), ["Rn is not positive definite"]),
+    ("KalmanEstimator", dict(Rn_12=0.01, Rn_21=0.01), ["Rn is not positive definite"]),  # det 1e-5 - 1e-4 < 0
+    ("KalmanEstimator", dict(Rn_22=-0.01), ["Rn is not positive definite"]),
+    ("KalmanEstimator", dict(Rn_21=1e-3), ["Rn is not symmetric", "Rn_21 = 0.001", "Rn_12 = 0.0"]),
+    ("KalmanEstimator", dict(Qn_13=1e-9), ["Qn is not symmetric", "Qn_31 = 0.0", "Qn_13 = 1e-09"]),
+    ("KalmanEstimator", dict(Qn_24=1e-3, Qn_42=0.0), ["Qn is not symmetric"]),
+    ("KalmanEstimator", dict(Qn_11=-1e-14), ["Qn is not positive semidefinite"]),
+    ("KalmanEstimator", dict(Ad_23=math.nan), ["Ad has a non-finite entry"]),
+    ("KalmanEstimator", dict(M_41=math.inf), ["M has a non-finite entry"]),
+    ("KalmanEstimator", dict(form=2), ["parameter form = 2", "0 (filter) or 1 (predictor)"]),
+    ("KalmanEstimator", dict(gain_mode=-1), ["parameter gain_mode = -1"]),
+    ("LqrGain", dict(K3=math.nan), ["K1..K4, q1_op and q2_op must be finite"]),
+    ("LqrGain", dict(q1_op=math.inf), ["K1..K4, q1_op and q2_op must be finite"]),
+    ("LqrGain", dict(tau_max=-1.0), ["tau_max = -1.0", "must be positive"]),
+]
+
+
+@pytest.mark.parametrize("model,parameters,keywords", PARAMETER_CASES,
+                         ids=[f"{m}-{'-'.join(f'{k}={v}' for k, v in p.items())}" for m, p, _ in PARAMETER_CASES])
+def test_invalid_parameter_is_reported_at_initialization_and_refuses_every_step(open_fmu, model, parameters,
+                                                                              keywords):
+    fmu = open_fmu(model)
+    fmu.initialize(**parameters)
+    assert_refused(fmu, DISCARD, 0, *keywords)  # logged by exitInitializationMode (which cannot fail in pythonfmu)
+    for attempt in range(2):
+        mark = len(fmu.messages)
+        fmu.set(**GOOD_INPUTS[model])
+        assert_refused(fmu, fmu.do_step(0.0, STEP_S), mark, *keywords)
+        assert fmu.time == 0.0
+    for name in OUTPUTS[model]:  # outputs can still be read (NaN at worst), without a fatal error
+        fmu.get(name)
+    close_cleanly(fmu)
+
+
+TUNABLE_CASES = [  # invalid values set during the run, then repaired
+    ("PendubotPlant", dict(m2=-0.08), dict(m2=0.08), ["parameter m2 = -0.08", "must be positive"]),
+    ("PendubotPlant", dict(l1=0.0), dict(l1=0.3), ["parameter l1 = 0.0", "must be positive"]),
+    ("NoiseSource", dict(variance4=-1.0), dict(variance4=1e-2), ["variance4 = -1.0", "finite number >= 0"]),
+    ("KalmanEstimator", dict(Rn_11=-1e-3), dict(Rn_11=1e-3), ["Rn is not positive definite"]),
+    ("KalmanEstimator", dict(Qn_12=1e-6), dict(Qn_12=0.0), ["Qn is not symmetric"]),
+    ("LqrGain", dict(tau_max=0.0), dict(tau_max=1000.0), ["tau_max = 0.0", "must be positive"]),
+]
+
+
+@pytest.mark.parametrize("model,bad,repair,keywords", TUNABLE_CASES,
+                         ids=[f"{m}-{'-'.join(b)}" for m, b, _, _ in TUNABLE_CASES])
+def test_invalid_tunable_change_during_the_run(open_fmu, model, bad, repair, keywords):
+    parameters = dict(START[model])
+    if model == "KalmanEstimator":
+        parameters.update(Rn_11=1e-3, Qn_12=0.0)  # the repaired values are the defaults
+    expected = reference_run(open_fmu, model, parameters, 4)
+    fmu = open_fmu(model)
+    fmu.initialize(**parameters)
+    assert run_steps(fmu, model, 0, 2) == expected[:2]
+    fmu.set(**bad)
+    mark = len(fmu.messages)
+    assert_refused(fmu, fmu.do_step(2 * STEP_S, STEP_S), mark, *keywords)
+    fmu.set(**repair)
+    assert run_steps(fmu, model, 2, 4) == expected[2:]  # nothing was lost while the parameter was invalid
+    close_cleanly(fmu)
+
+
+def test_repaired_initialization_starts_from_the_initial_state_parameters(open_fmu):
+    """Initialization refused (m1 = -1), then m1 repaired during the run: the plant starts from q1_0 as set, not
+    from the build-time default. Reference: the same plant initialized with valid parameters."""
+    expected = reference_run(open_fmu, "PendubotPlant", dict(q1_0=1.2), 3)
+    fmu = open_fmu("PendubotPlant")
+    fmu.initialize(m1=-1.0, q1_0=1.2)
+    assert fmu.get("q1") == 1.2
+    assert fmu.do_step(0.0, STEP_S) == DISCARD
+    fmu.set(m1=0.1)
+    assert run_steps(fmu, "PendubotPlant", 0, 3) == expected
+    close_cleanly(fmu)
+
+
+def test_plant_state_becoming_nonfinite_is_refused_and_the_state_kept(open_fmu):
+    # a finite but absurd torque (tau_max raised so it is not clipped) overflows the RK4 stages
+    expected = reference_run(open_fmu, "PendubotPlant", START["PendubotPlant"], 3)
+    fmu = open_fmu("PendubotPlant")
+    fmu.initialize(tau_max=1e308, **START["PendubotPlant"])
+    assert run_steps(fmu, "PendubotPlant", 0, 1) == expected[:1]
+    fmu.set(tau=1e300)
+    mark = len(fmu.messages)
+    assert_refused(fmu, fmu.do_step(STEP_S, STEP_S), mark, "state became non-finite", "reduce the step")
+    assert fmu.get(*OUTPUTS["PendubotPlant"]) == expected[0]  # kept at the last good step
+    assert run_steps(fmu, "PendubotPlant", 1, 3) == expected[1:]
+    close_cleanly(fmu)
+
+
+# --- bad steps -----------------------------------------------------------------------------------------------
+
+STEP_CASES = {  # id -> (current time, step size, key words); the instance is at t = 0.01 after one step
+    "zero_step": (STEP_S, 0.0, ["step size 0.0", "positive finite"]),
+    "negative_step": (STEP_S, -STEP_S, ["step size -0.01", "positive finite"]),
+    "nan_step": (STEP_S, math.nan, ["step size nan", "positive finite"]),
+    "infinite_step": (STEP_S, math.inf, ["step size inf", "positive finite"]),
+    "time_ahead": (0.5, STEP_S, ["doStep at t = 0.5", "current communication point is t = 0.01"]),
+    "time_behind": (0.0, STEP_S, ["doStep at t = 0.0", "current communication point is t = 0.01"]),
+    "time_slightly_off": (STEP_S + 1e-6, STEP_S, ["current communication point is t = 0.01"]),
+    "time_nan": (math.nan, STEP_S, ["doStep at t = nan", "current communication point"]),
+}
+
+
+@pytest.mark.parametrize("case", STEP_CASES)
+@pytest.mark.parametrize("model", MODELS)
+def test_bad_step_is_refused_and_loses_nothing(open_fmu, model, case):
+    t, h, keywords = STEP_CASES[case]
+    expected = reference_run(open_fmu, model, START[model], 3)
+    fmu = open_fmu(model)
+    fmu.initialize(**START[model])
+    assert run_steps(fmu, model, 0, 1) == expected[:1]
+    mark = len(fmu.messages)
+    fmu.set(**GOOD_INPUTS[model])
+    assert_refused(fmu, fmu.do_step(t, h), mark, *keywords)
+    assert run_steps(fmu, model, 1, 3) == expected[1:]
+    close_cleanly(fmu)
+
+
+def test_step_within_the_time_tolerance_is_accepted(open_fmu):
+    # fmi_base matches the communication point to 1e-9 (relative, at least absolute 1e-9): a master that
+    # accumulates time by += h must still be accepted
+    fmu = open_fmu("LqrGain")
+    fmu.initialize()
+    t = 0.0
+    for _ in range(100):
+        assert fmu.do_step(t, STEP_S) == 0
+        t += STEP_S
+    assert t != 100 * STEP_S  # the accumulated time really drifted from the integer counter
+    close_cleanly(fmu)
+
+
+# --- wrong phase ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_do_step_before_initialization(open_fmu, model):
+    fmu = open_fmu(model)
+    assert_refused(fmu, fmu.do_step(0.0, STEP_S), 0, "doStep called in phase 'instantiated'",
+                   "exitInitializationMode")
+    fmu.fmu.setupExperiment(startTime=0.0)
+    fmu.fmu.enterInitializationMode()
+    mark = len(fmu.messages)
+    assert_refused(fmu, fmu.do_step(0.0, STEP_S), mark, "doStep called in phase 'initialization'")
+    fmu.fmu.exitInitializationMode()
+    assert fmu.do_step(0.0, STEP_S) == 0  # the refused calls did not spoil the initialization
+    fmu.fmu.terminate()
+    mark = len(fmu.messages)
+    assert_refused(fmu, fmu.do_step(STEP_S, STEP_S), mark, "doStep called in phase 'terminated'")
+    close_cleanly(fmu)
+
+
+# --- the host survives ---------------------------------------------------------------------------------------
+
+SURVIVOR = textwrap.dedent(r"""
+    import math, sys
+    from pendubot.harness import FmuHarness
+
+    paths = dict(arg.split("=", 1) for arg in sys.argv[1:])
+    bad_inputs = {"PendubotPlant": "tau", "NoiseSource": "u3", "KalmanEstimator": "y1", "LqrGain": "qd2"}
+    bad_parameters = {"PendubotPlant": dict(I1=-1.0), "NoiseSource": dict(variance1=-1.0),
+                      "KalmanEstimator": dict(P0_33=-1.0, Qn_12=1.0), "LqrGain": dict(K1=math.nan)}
+    outputs = {"PendubotPlant": "q1", "NoiseSource": "y3", "KalmanEstimator": "q1", "LqrGain": "tau"}
+    statuses = []
+    for model, path in paths.items():
+        for value in (math.nan, math.inf):
+            fmu = FmuHarness(path)
+            statuses.append(fmu.do_step(0.0, 0.01))               # before initialization
+            fmu.initialize()
+            fmu.set(**{bad_inputs[model]: value})
+            fmu.get(outputs[model])                               # reading with a bad input
+            statuses.append(fmu.do_step(0.0, 0.01))               # non-finite input
+            fmu.set(**{bad_inputs[model]: 0.5})
+            for t, h in ((0.0, 0.0), (0.0, -1.0), (0.0, math.nan), (3.0, 0.01), (math.inf, 0.01)):
+                statuses.append(fmu.do_step(t, h))                # bad steps
+            state = fmu.fmu.getFMUstate()
+            assert fmu.do_step(0.0, 0.01) == 0, fmu.errors()     # still usable
+            fmu.fmu.setFMUstate(state)
+            fmu.fmu.freeFMUstate(state)
+            assert fmu.do_step(0.0, 0.01) == 0, fmu.errors()
+            fmu.close()
+            fmu = FmuHarness(path)
+            fmu.initialize(**bad_parameters[model])
+            fmu.get(outputs[model])
+            statuses.append(fmu.do_step(0.0, 0.01))               # invalid parameters
+            fmu.fmu.terminate()
+            statuses.append(fmu.do_step(0.0, 0.01))               # after terminate
+            fmu.close()
+            fatal = [m for m in fmu.messages if m[0] == "fatal"]
+            assert not fatal, fatal
+    print("statuses", sorted(set(statuses)))
+    print("SURVIVED")
+""")
+
+
+def test_host_process_survives_all_bad_calls(built_fmus, tmp_path):
+    script = tmp_path / "survivor.py"
+    script.write_text(SURVIVOR)
+    args = [f"{model}={path}" for model, path in built_fmus.items()]
+    result = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, (f"the host process ended with {result.returncode} (negative: killed by a "
+                                    f"signal)\nstdout:\n{result.stdout}\nstderr:\n{result.stderr}")
+    assert "statuses [2]" in result.stdout  # every bad call was refused with fmi2Discard, none fatal
+    assert result.stdout.rstrip().endswith("SURVIVED")

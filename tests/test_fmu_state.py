@@ -1,0 +1,166 @@
+"""getFMUstate / setFMUstate / serialize / deserialize round trips through fmpy's FMU2Slave.
+
+Reference: the same FMU run without interruption, with the same scripted inputs. Continuing from a restored
+state must give bit-identical outputs (DESIGN.md section 5: the internal state - plant state, filter estimate
+and covariance, random generator - must be part of the FMU state, not only the registered variables).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from controller_src import pendubot_kalman as kf
+from controller_src import pendubot_kalman_defaults as kd
+
+STEP_S = 0.01
+STEPS = 60
+SPLIT = 25  # the step at which the state is saved
+
+P0_WIDE = {f"P0_{i}{j}": (1e-3 if i == j else 0.0) for i in range(1, 5) for j in range(1, 5)}
+
+
+def plant_inputs(k):
+    return dict(tau=0.02 * math.sin(0.3 * k))
+
+
+def noise_inputs(k):
+    return {f"u{c}": 0.1 * c + 0.01 * math.cos(0.4 * k + c) for c in range(1, 5)}
+
+
+def kalman_inputs(k):
+    return dict(y1=math.pi / 2 + 0.01 * math.sin(0.2 * k), y2=0.005 * math.cos(0.3 * k), u=0.1 * math.sin(0.1 * k))
+
+
+def lqr_inputs(k):
+    return dict(q1=math.pi / 2 + 0.02 * math.sin(0.2 * k), q2=-0.01 * k / STEPS, qd1=0.1 * math.cos(0.3 * k), qd2=0.0)
+
+
+CASES = {  # id -> (model, parameters, scripted inputs, outputs)
+    "plant": ("PendubotPlant", dict(q1_0=math.pi / 2 + 0.2, qd2_0=0.3), plant_inputs, ("q1", "q2", "qd1", "qd2", "energy")),
+    "noise": ("NoiseSource", dict(seed=99, variance1=1e-2, variance2=1.0, variance3=0.0, variance4=1e-4),
+              noise_inputs, ("y1", "y2", "y3", "y4")),
+    "kalman_steady_filter": ("KalmanEstimator", dict(gain_mode=0, form=0), kalman_inputs, ("q1", "qd1", "q2", "qd2")),
+    "kalman_time_varying_filter": ("KalmanEstimator", dict(gain_mode=1, form=0, **P0_WIDE), kalman_inputs,
+                                   ("q1", "qd1", "q2", "qd2")),
+    "kalman_time_varying_predictor": ("KalmanEstimator", dict(gain_mode=1, form=1, **P0_WIDE), kalman_inputs,
+                                      ("q1", "qd1", "q2", "qd2")),
+    "lqr": ("LqrGain", dict(K2=-40.0), lqr_inputs, ("tau",)),
+}
+
+
+def run(fmu, inputs, outputs, k_from, k_to):
+    """Steps k_from..k_to-1 at t = k * h (integer counter); the outputs read at each communication point."""
+    record = []
+    for k in range(k_from, k_to):
+        fmu.set(**inputs(k))
+        record.append(fmu.get(*outputs))
+        status = fmu.do_step(k * STEP_S, STEP_S)
+        assert status == 0, (k, fmu.errors())
+    return record
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_restored_state_continues_bit_identically(open_fmu, case):
+    model, parameters, inputs, outputs = CASES[case]
+    reference = open_fmu(model)
+    reference.initialize(**parameters)
+    uninterrupted = run(reference, inputs, outputs, 0, STEPS)
+
+    fmu = open_fmu(model)
+    fmu.initialize(**parameters)
+    assert run(fmu, inputs, outputs, 0, SPLIT) == uninterrupted[:SPLIT]
+    state = fmu.fmu.getFMUstate()
+    serialized = fmu.fmu.serializeFMUstate(state)
+    assert len(serialized) > 0
+    assert run(fmu, inputs, outputs, SPLIT, STEPS) == uninterrupted[SPLIT:]
+
+    for attempt in ("first", "second"):  # restoring does not use up or alias the saved state
+        fmu.fmu.setFMUstate(state)
+        held = inputs(SPLIT - 1)  # the inputs set last before the state was saved are part of it
+        assert [fmu.get(name) for name in held] == list(held.values())
+        assert run(fmu, inputs, outputs, SPLIT, STEPS) == uninterrupted[SPLIT:], attempt
+
+    copy = fmu.fmu.deSerializeFMUstate(serialized)
+    fmu.fmu.setFMUstate(copy)
+    assert run(fmu, inputs, outputs, SPLIT, STEPS) == uninterrupted[SPLIT:]
+    fmu.fmu.freeFMUstate(copy)
+    fmu.fmu.freeFMUstate(state)
+
+    # a new instance, initialized with the default parameters, takes the whole state (parameters included)
+    other = open_fmu(model, instance_name=f"{model}_restored")
+    other.initialize()
+    copy = other.fmu.deSerializeFMUstate(serialized)
+    other.fmu.setFMUstate(copy)
+    other.fmu.freeFMUstate(copy)
+    assert run(other, inputs, outputs, SPLIT, STEPS) == uninterrupted[SPLIT:]
+    assert fmu.errors() == other.errors() == reference.errors() == []
+
+
+def test_the_time_varying_case_needs_the_covariance():
+    """Sensitivity of the round trip above: restoring the estimate but not P (pythonfmu's default capture of
+    registered variables only) would change the outputs by far more than rounding. Reference: the plain filter."""
+    P0 = [[1e-3 if i == j else 0.0 for j in range(4)] for i in range(4)]
+
+    def reference_filter():
+        return kf.DiscreteKalmanFilter(kd.AD, kd.BD, kd.QN, kd.RN, [0.0] * 4, P0, M=kd.M, gain_mode="time_varying")
+
+    def feed(f, k_from, k_to):
+        out = []
+        for k in range(k_from, k_to):
+            y = kalman_inputs(k)
+            m = [y["y1"] - math.pi / 2, y["y2"]]
+            out.append(f.estimate(m, "filter"))
+            f.step(m, y["u"])
+        return np.array(out)
+
+    f = reference_filter()
+    feed(f, 0, SPLIT)
+    restarted = reference_filter()
+    restarted.x = list(f.x)  # estimate restored, covariance back at P0
+    assert np.abs(feed(f, SPLIT, STEPS) - feed(restarted, SPLIT, STEPS)).max() > 1e-6
+
+
+def test_noise_state_includes_the_generator(open_fmu):
+    """Sensitivity for the noise case: the samples after the split are not those of a re-seeded generator."""
+    model, parameters, inputs, outputs = CASES["noise"]
+    fmu = open_fmu(model)
+    fmu.initialize(**parameters)
+    after_split = run(fmu, inputs, outputs, 0, STEPS)[SPLIT:]
+    fresh = open_fmu(model)
+    fresh.initialize(**parameters)
+    assert run(fresh, inputs, outputs, 0, STEPS - SPLIT) != after_split
+
+
+def test_state_keeps_a_pending_invalid_parameter(open_fmu):
+    """A tunable parameter set to an invalid value and not yet checked (checked at the next doStep) stays pending
+    across a state round trip: the restored instance still refuses to step. Reference: fmi_base checks tunable
+    changes at the next doStep."""
+    fmu = open_fmu("PendubotPlant")
+    fmu.initialize()
+    assert fmu.do_step(0.0, STEP_S) == 0
+    fmu.set(m1=-1.0)
+    state = fmu.fmu.getFMUstate()
+    fmu.fmu.setFMUstate(state)
+    assert fmu.do_step(STEP_S, STEP_S) == 2
+    assert "m1 = -1.0 must be positive" in fmu.errors()[-1]
+    fmu.set(m1=0.1)
+    assert fmu.do_step(STEP_S, STEP_S) == 0
+    fmu.fmu.setFMUstate(state)  # back to the pending invalid value
+    assert fmu.do_step(2 * STEP_S, STEP_S) == 2
+    fmu.fmu.freeFMUstate(state)
+
+
+def test_state_saved_before_initialization(open_fmu):
+    """Restoring a state saved before exitInitializationMode takes the instance back there: stepping is refused,
+    and initializing again gives the same trajectory as the first time."""
+    fmu = open_fmu("PendubotPlant")
+    state = fmu.fmu.getFMUstate()
+    fmu.initialize(q1_0=math.pi / 2 + 0.1)
+    first = run(fmu, plant_inputs, ("q1", "q2"), 0, 10)
+    fmu.fmu.setFMUstate(state)
+    fmu.fmu.freeFMUstate(state)
+    assert fmu.do_step(10 * STEP_S, STEP_S) == 2
+    assert "phase 'instantiated'" in fmu.errors()[-1]
+    assert fmu.get("q1") == math.pi / 2  # outputs follow the restored initial-state parameters again
+    fmu.initialize(q1_0=math.pi / 2 + 0.1)
+    assert run(fmu, plant_inputs, ("q1", "q2"), 0, 10) == first
