@@ -20,6 +20,10 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+# Imported here, at module load: once a pythonfmu FMU runs in this process, `import pythonfmu` would find the
+# copy bundled in that FMU's resources (no binaries in it) instead of the installed package.
+from pythonfmu import FmuBuilder
+
 from pendubot import FMU_DIR, ROOT
 
 
@@ -66,8 +70,9 @@ def build_all(dest=FMU_DIR, log=print):
 
 
 def build_fmu(source, dest):
-    from pythonfmu import FmuBuilder
-
+    if not FmuBuilder.has_binary():
+        raise RuntimeError(f"pythonfmu was imported from {FmuBuilder.__module__} without its binaries (probably the "
+                           "copy inside a loaded FMU); build in a fresh process")
     with tempfile.TemporaryDirectory(prefix=f"pendubot_build_{source.model}_") as tmp:
         stage = Path(tmp) / "stage"
         stage.mkdir()

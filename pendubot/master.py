@@ -168,6 +168,7 @@ class Master:
                 raise sc.error("step_s", f"component {inst.name} only takes its fixed step {de.stepSize} s, but "
                                          f"experiment.step_s = {sc.step_s}; use {de.stepSize}")
         self.order = self._evaluation_order()
+        self._plan_exchange()
 
     def _evaluation_order(self):
         """Instances sorted so that every direct-feedthrough input is set from an already evaluated source."""
@@ -271,26 +272,74 @@ class Master:
         for obs in self.observers:
             obs.on_step(self, self.step_index, self.time)
 
-    def exchange(self, sampled):
-        """Move output values along the connections. sampled: in dependency order, within the instant."""
-        incoming = defaultdict(list)
+    def _plan_exchange(self):
+        """Per instance: the outputs read at each point, and its inputs split into those whose source is
+        evaluated earlier in the order (set before its outputs are read) and the rest (set after all reads).
+        Values move in one batched get/set call per instance and type."""
+        position = {inst.name: i for i, inst in enumerate(self.order)}
+        self.reads = defaultdict(dict)
         for src, sv, dst, dv, c in self.connections:
-            incoming[dst.name].append((src, sv, dv))
-        if not sampled:  # Jacobi: read every output first, then set every input
-            values = [(dst, dv, self.get_value(src, sv)) for src, sv, dst, dv, c in self.connections]
-            for dst, dv, value in values:
-                self.set_value(dst, dv, self.transform(dst, dv, value))
-            return
-        done, later = set(), []
-        for inst in self.order:   # every feedthrough input comes from an already evaluated source
-            for src, sv, dv in incoming[inst.name]:
-                if src.name in done:
-                    self.set_value(inst, dv, self.transform(inst, dv, self.get_value(src, sv)))
-                else:
-                    later.append((src, sv, inst, dv))
-            done.add(inst.name)
-        for src, sv, inst, dv in later:  # inputs without feedthrough, from sources evaluated after their target
-            self.set_value(inst, dv, self.transform(inst, dv, self.get_value(src, sv)))
+            self.reads[src.name][sv.name] = sv
+        for inst, var in self.record:
+            if var.causality == "output":
+                self.reads[inst.name][var.name] = var
+        self.early, self.late = defaultdict(list), defaultdict(list)
+        for src, sv, dst, dv, c in self.connections:
+            early = position[src.name] < position[dst.name]
+            (self.early if early else self.late)[dst.name].append(((src.name, sv.name), dv))
+        self.values = {}  # (instance, output) -> value at the current communication point
+
+    def get_values(self, inst, variables):
+        out = [None] * len(variables)
+        for kind, getter in (("Real", inst.slave.getReal), ("Integer", inst.slave.getInteger),
+                             ("Boolean", inst.slave.getBoolean), ("String", inst.slave.getString)):
+            idx = [i for i, v in enumerate(variables) if v.type == kind or (kind == "Integer" and v.type == "Enumeration")]
+            if idx:
+                got = self.call(inst, f"get {', '.join(variables[i].name for i in idx)}", getter,
+                                [variables[i].valueReference for i in idx])
+                for i, value in zip(idx, got):
+                    out[i] = value
+        return out
+
+    def set_values(self, inst, variables, values):
+        for kind, setter, cast in (("Real", inst.slave.setReal, float), ("Integer", inst.slave.setInteger, int),
+                                   ("Boolean", inst.slave.setBoolean, bool), ("String", inst.slave.setString, str)):
+            idx = [i for i, v in enumerate(variables) if v.type == kind or (kind == "Integer" and v.type == "Enumeration")]
+            if idx:
+                self.call(inst, f"set {', '.join(variables[i].name for i in idx)}", setter,
+                          [variables[i].valueReference for i in idx], [cast(values[i]) for i in idx])
+
+    def _read_outputs(self, inst):
+        variables = list(self.reads[inst.name].values())
+        if variables:
+            for var, value in zip(variables, self.get_values(inst, variables)):
+                self.values[(inst.name, var.name)] = value
+
+    def _write_inputs(self, inst, links):
+        if links:
+            self.set_values(inst, [dv for _, dv in links],
+                            [self.transform(inst, dv, self.values[source]) for source, dv in links])
+
+    def exchange(self, sampled):
+        """Move output values along the connections. sampled: in dependency order, within the instant
+        (every feedthrough input is set from an already evaluated source before its outputs are read);
+        otherwise (Jacobi) read every output first, then set every input."""
+        if sampled:
+            for inst in self.order:
+                self._write_inputs(inst, self.early[inst.name])
+                self._read_outputs(inst)
+            for inst in self.order:
+                self._write_inputs(inst, self.late[inst.name])
+        else:
+            for inst in self.order:
+                self._read_outputs(inst)
+            for inst in self.order:
+                self._write_inputs(inst, self.early[inst.name] + self.late[inst.name])
+
+    def value(self, inst, var):
+        """Current value of a variable: outputs from this point's exchange, others read from the FMU."""
+        cached = self.values.get((inst.name, var.name))
+        return cached if cached is not None and var.causality == "output" else self.get_value(inst, var)
 
     def transform(self, inst, var, value):
         for m in self.manipulators:

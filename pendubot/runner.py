@@ -43,7 +43,7 @@ class Recorder:
 
     def on_step(self, master, k, t):
         self.time.append(t)
-        self.rows.append([master.get_value(inst, var) for inst, var in master.record])
+        self.rows.append([master.value(inst, var) for inst, var in master.record])
 
     def on_end(self, master):
         pass

@@ -4,6 +4,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from pythonfmu import FmuBuilder  # at import time: a loaded FMU's bundled pythonfmu copy has no binaries
 
 from pendubot import FMU_DIR
 from pendubot.master import Master
@@ -146,7 +147,6 @@ class ForeignCounter(Fmi2Slave):
 
 @pytest.fixture(scope="module")
 def foreign_fmus(tmp_path_factory):
-    from pythonfmu import FmuBuilder
     out = {}
     for name, step, variable in (("free", 0.01, True), ("fixed", 0.02, False)):
         d = tmp_path_factory.mktemp(f"foreign_{name}")
