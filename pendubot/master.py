@@ -217,16 +217,10 @@ class Master:
                                   f"{STATUS.get(exc.status, exc.status)}: {inst.log_text()}") from None
 
     def set_value(self, inst, var, value):
-        setter = {"Real": (inst.slave.setReal, float), "Integer": (inst.slave.setInteger, int),
-                  "Enumeration": (inst.slave.setInteger, int), "Boolean": (inst.slave.setBoolean, bool),
-                  "String": (inst.slave.setString, str)}[var.type]
-        self.call(inst, f"set {var.name}", setter[0], [var.valueReference], [setter[1](value)])
+        self.set_values(inst, [var], [value])
 
     def get_value(self, inst, var):
-        getter = {"Real": inst.slave.getReal, "Integer": inst.slave.getInteger,
-                  "Enumeration": inst.slave.getInteger, "Boolean": inst.slave.getBoolean,
-                  "String": inst.slave.getString}[var.type]
-        return self.call(inst, f"get {var.name}", getter, [var.valueReference])[0]
+        return self.get_values(inst, [var])[0]
 
     # --- running -------------------------------------------------------------------------------------------------
     def run(self):
@@ -277,12 +271,14 @@ class Master:
         evaluated earlier in the order (set before its outputs are read) and the rest (set after all reads).
         Values move in one batched get/set call per instance and type."""
         position = {inst.name: i for i, inst in enumerate(self.order)}
-        self.reads = defaultdict(dict)
+        reads = defaultdict(dict)
         for src, sv, dst, dv, c in self.connections:
-            self.reads[src.name][sv.name] = sv
+            reads[src.name][sv.name] = sv
         for inst, var in self.record:
             if var.causality == "output":
-                self.reads[inst.name][var.name] = var
+                reads[inst.name][var.name] = var
+        self.reads = {name: list(reads[name].values()) for name in self.instances}
+        self.read_keys = {name: [(name, v.name) for v in self.reads[name]] for name in self.instances}
         self.early, self.late = defaultdict(list), defaultdict(list)
         for src, sv, dst, dv, c in self.connections:
             early = position[src.name] < position[dst.name]
@@ -291,34 +287,33 @@ class Master:
 
     def get_values(self, inst, variables):
         out = [None] * len(variables)
-        for kind, getter in (("Real", inst.slave.getReal), ("Integer", inst.slave.getInteger),
-                             ("Boolean", inst.slave.getBoolean), ("String", inst.slave.getString)):
-            idx = [i for i, v in enumerate(variables) if v.type == kind or (kind == "Integer" and v.type == "Enumeration")]
-            if idx:
-                got = self.call(inst, f"get {', '.join(variables[i].name for i in idx)}", getter,
-                                [variables[i].valueReference for i in idx])
-                for i, value in zip(idx, got):
-                    out[i] = value
+        for kind, idx in _by_type(variables):
+            got = self.call(inst, f"get {', '.join(variables[i].name for i in idx)}", _GETTERS[kind](inst.slave),
+                            [variables[i].valueReference for i in idx])
+            for i, value in zip(idx, got):
+                out[i] = value
         return out
 
     def set_values(self, inst, variables, values):
-        for kind, setter, cast in (("Real", inst.slave.setReal, float), ("Integer", inst.slave.setInteger, int),
-                                   ("Boolean", inst.slave.setBoolean, bool), ("String", inst.slave.setString, str)):
-            idx = [i for i, v in enumerate(variables) if v.type == kind or (kind == "Integer" and v.type == "Enumeration")]
-            if idx:
-                self.call(inst, f"set {', '.join(variables[i].name for i in idx)}", setter,
-                          [variables[i].valueReference for i in idx], [cast(values[i]) for i in idx])
+        for kind, idx in _by_type(variables):
+            cast = _CASTS[kind]
+            self.call(inst, f"set {', '.join(variables[i].name for i in idx)}", _SETTERS[kind](inst.slave),
+                      [variables[i].valueReference for i in idx], [cast(values[i]) for i in idx])
 
     def _read_outputs(self, inst):
-        variables = list(self.reads[inst.name].values())
+        variables = self.reads[inst.name]
         if variables:
-            for var, value in zip(variables, self.get_values(inst, variables)):
-                self.values[(inst.name, var.name)] = value
+            for key, value in zip(self.read_keys[inst.name], self.get_values(inst, variables)):
+                self.values[key] = value
 
     def _write_inputs(self, inst, links):
         if links:
-            self.set_values(inst, [dv for _, dv in links],
-                            [self.transform(inst, dv, self.values[source]) for source, dv in links])
+            targets = [dv for _, dv in links]
+            if self.manipulators:
+                values = [self.transform(inst, dv, self.values[source]) for source, dv in links]
+            else:
+                values = [self.values[source] for source, _ in links]
+            self.set_values(inst, targets, values)
 
     def exchange(self, sampled):
         """Move output values along the connections. sampled: in dependency order, within the instant
@@ -349,6 +344,22 @@ class Master:
     def read(self, inst_name, var_name):
         inst = self.instances[inst_name]
         return self.get_value(inst, inst.vars[var_name])
+
+
+_KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
+_GETTERS = {"Real": lambda s: s.getReal, "Integer": lambda s: s.getInteger, "Boolean": lambda s: s.getBoolean,
+            "String": lambda s: s.getString}
+_SETTERS = {"Real": lambda s: s.setReal, "Integer": lambda s: s.setInteger, "Boolean": lambda s: s.setBoolean,
+            "String": lambda s: s.setString}
+_CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+
+def _by_type(variables):
+    """[(kind, indices)] grouping variables by FMI base type, Real first (usually the only one)."""
+    groups = {}
+    for i, v in enumerate(variables):
+        groups.setdefault(_KIND[v.type], []).append(i)
+    return groups.items()
 
 
 class TimedEvents:

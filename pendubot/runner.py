@@ -197,7 +197,8 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
     recorder = Recorder()
     observers = [recorder] + ([Progress()] if progress else [])
     master = Master(scenario, observers=observers, warn=warn)
-    master.manipulators.append(TimedEvents(scenario, master.instances))
+    if scenario.events:
+        master.manipulators.append(TimedEvents(scenario, master.instances))
     status, error = "ok", ""
     t0 = _time.perf_counter()
     try:
