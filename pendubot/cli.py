@@ -125,6 +125,9 @@ def main(argv=None):
     except (ScenarioError, SimulationError, ValueError, FileNotFoundError) as exc:
         print(f"pendubot {args.command}: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:
+        print(f"pendubot {args.command}: {exc or 'interrupted'}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

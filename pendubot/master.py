@@ -49,6 +49,7 @@ class Instance:
         self.messages = []
         self.unzip_dir = None
         self.slave = None
+        self.fatal = False
 
     def instantiate(self):
         self.unzip_dir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix=f"pendubot_{self.name}_"))
@@ -93,7 +94,7 @@ class Instance:
         return " | ".join(f"[{s}] {m}" for s, m in self.messages[-last:]) or "(no log message)"
 
     def free(self):
-        if self.slave is not None:
+        if self.slave is not None and not self.fatal:
             try:
                 self.slave.freeInstance()
             except Exception:
@@ -213,6 +214,8 @@ class Master:
         try:
             return fn(*args)
         except FMICallException as exc:
+            if exc.status == 4:  # fmi2Fatal: no further call on this FMU, not even freeInstance
+                inst.fatal = True
             raise SimulationError(f"FMU {inst.name} ({inst.path.name}): {what} at t = {self.time:.6g} s returned "
                                   f"{STATUS.get(exc.status, exc.status)}: {inst.log_text()}") from None
 
@@ -226,6 +229,7 @@ class Master:
     def run(self):
         """Run the whole experiment; observers see every point. Always frees the FMUs."""
         sc = self.scenario
+        completed = False
         try:
             for inst in self.instances.values():
                 inst.instantiate()
@@ -256,11 +260,18 @@ class Master:
             self.notify()
             for inst in self.instances.values():
                 self.call(inst, "terminate", inst.slave.terminate)
+            completed = True
         finally:
+            end_errors = []
             for obs in self.observers:
-                obs.on_end(self)
+                try:
+                    obs.on_end(self)
+                except Exception as exc:
+                    end_errors.append(exc)
             for inst in self.instances.values():
                 inst.free()
+        if end_errors and completed:
+            raise end_errors[0]
 
     def notify(self):
         for obs in self.observers:

@@ -1,5 +1,6 @@
 """Figures (matplotlib, PNG) for a run and the paper's comparison (its Figures 4 to 9)."""
 import math
+import os
 from pathlib import Path
 
 import matplotlib
@@ -14,10 +15,17 @@ OFFSET = {"q1": math.pi / 2, "q2": 0.0, "qd1": 0.0, "qd2": 0.0}
 
 
 def _save(fig, path):
+    """Save atomically: render to a temporary file beside path, then rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 def states_figure(result, path, title=None):

@@ -171,18 +171,29 @@ def write_csv(path, time, signals):
     """fmpy-compatible CSV: quoted header names, time first, full precision."""
     names = list(signals)
     data = np.column_stack([time] + [signals[n] for n in names]) if len(time) else np.zeros((0, len(names) + 1))
+    _atomic_write(path, lambda f: _csv_rows(f, names, data))
+
+
+def _csv_rows(f, names, data):
+    f.write(",".join(f'"{n}"' for n in ["time"] + names) + "\n")
+    for row in data:
+        f.write(",".join(repr(float(v)) for v in row) + "\n")
+
+
+def _atomic_write(path, write):
+    """Write to a temporary file beside path, then rename: a crash mid-write leaves the previous file."""
     tmp = Path(f"{path}.tmp")
-    with open(tmp, "w") as f:
-        f.write(",".join(f'"{n}"' for n in ["time"] + names) + "\n")
-        for row in data:
-            f.write(",".join(repr(float(v)) for v in row) + "\n")
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w") as f:
+            write(f)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def write_json(path, obj):
-    tmp = Path(f"{path}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
+    _atomic_write(path, lambda f: f.write(text))
 
 
 def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=False, mode=None, warn=print):
@@ -199,12 +210,16 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
     master = Master(scenario, observers=observers, warn=warn)
     if scenario.events:
         master.manipulators.append(TimedEvents(scenario, master.instances))
-    status, error = "ok", ""
+    status, error, interrupted = "ok", "", False
     t0 = _time.perf_counter()
     try:
         master.run()
     except SimulationError as exc:
         status, error = "failed", str(exc)
+    except KeyboardInterrupt:
+        status, error, interrupted = "interrupted", f"interrupted (SIGINT) at t = {master.time:.6g} s", True
+    except Exception as exc:  # an observer or a manipulator raised: keep what was recorded
+        status, error = "failed", f"{type(exc).__name__} in the run at t = {master.time:.6g} s: {exc}"
     wall = _time.perf_counter() - t0
     time, signals = recorder.arrays()
     result = RunResult(scenario, time, signals, status=status, error=error, wall_s=wall)
@@ -221,4 +236,9 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
         if plot and len(time):
             from pendubot import plots
             result.files += plots.scenario_figures(result, out)
+    if status != "ok":
+        kept = f"; wrote the {len(time)} points recorded before it to {out_dir}" if out_dir is not None else ""
+        warn(f"{scenario.path.name}: run {status}: {error}{kept}")
+    if interrupted:
+        raise KeyboardInterrupt(error)
     return result
