@@ -60,12 +60,20 @@ UNITS = {
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 
-def build_all(dest=FMU_DIR, log=print):
+CROSS_CHECK_DIR = ROOT / "cross-check"
+
+
+def build_all(dest=FMU_DIR, log=print, cross_check_dir=None):
+    """Build the four FMUs into dest; with cross_check_dir, also write their FMI Cross-Check folders."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     paths = [build_fmu(source, dest) for source in FMU_SOURCES]
     for path in paths:
         log(f"built {path}")
+    if cross_check_dir is not None:
+        from pendubot import crosscheck
+        for folder in crosscheck.write_artifacts(cross_check_dir, {p.stem: p for p in paths}):
+            log(f"cross-check artifacts in {folder}")
     return paths
 
 

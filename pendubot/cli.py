@@ -10,7 +10,7 @@ from pendubot import FMU_DIR, ROOT
 
 def cmd_build(args):
     from pendubot import build
-    build.build_all(args.out)
+    build.build_all(args.out, cross_check_dir=args.cross_check)
 
 
 def cmd_design(args):
@@ -98,6 +98,8 @@ def main(argv=None):
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("build", help="rebuild fmus/*.fmu from plant_src/ and controller_src/")
     p.add_argument("--out", default=str(FMU_DIR), help="destination folder (default: fmus/)")
+    p.add_argument("--cross-check", default=str(ROOT / "cross-check"),
+                   help="folder for the FMI Cross-Check artifacts (default: cross-check/, not committed)")
     p.set_defaults(func=cmd_build)
     p = sub.add_parser("design", help="print the design that reproduces the paper's K and L")
     p.add_argument("--write-defaults", action="store_true",

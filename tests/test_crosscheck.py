@@ -1,0 +1,46 @@
+"""Cross-check artifacts: fmpy's vendor-repo validation passes, and fmpy's simulation of each FMU with its
+_in.csv equals the _ref.csv (computed from the plain modules, not the FMUs) to 1e-12."""
+import numpy as np
+import pytest
+import fmpy
+from fmpy import simulate_fmu
+from fmpy.cross_check import validate_result
+from fmpy.cross_check.validate_vendor_repo import read_csv, validate_repo
+from fmpy.util import read_ref_opt_file
+
+from pendubot import crosscheck
+
+MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "LqrGain")
+
+
+@pytest.fixture(scope="module")
+def repo(built_fmus, tmp_path_factory):
+    root = tmp_path_factory.mktemp("crosscheck")
+    crosscheck.write_artifacts(root, {m: built_fmus[m] for m in MODELS})
+    return root
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_matches_reference_from_plain_modules(repo, model):
+    d = crosscheck.model_dir(repo, model)
+    opts = read_ref_opt_file(str(d / f"{model}_ref.opt"))
+    inputs = read_csv(str(d / f"{model}_in.csv"))
+    ref = read_csv(str(d / f"{model}_ref.csv"))
+    result = simulate_fmu(str(d / f"{model}.fmu"), start_time=opts["StartTime"], stop_time=opts["StopTime"],
+                          step_size=opts["StepSize"], output_interval=opts["StepSize"], input=inputs,
+                          output=list(ref.dtype.names[1:]))
+    assert len(result) == len(ref)
+    for name in ref.dtype.names[1:]:
+        err = np.max(np.abs(result[name] - ref[name]))
+        assert err <= 1e-12, f"{model}.{name}: fmpy differs from the plain-module reference by {err}"
+    assert validate_result(result, ref, opts["StartTime"], opts["StopTime"]) is None
+    crosscheck.write_results(repo, model, result["time"], {n: result[n] for n in ref.dtype.names[1:]},
+                             "FMPy", fmpy.__version__, passed=True)
+
+
+def test_vendor_repo_validates(repo):
+    for model in MODELS:
+        assert (crosscheck.model_dir(repo, model) / f"{model}_in.csv").is_file()
+    # runs after the parametrized tests above (file order), which wrote fmpy's results with `passed` files
+    fmu_count, result_count, problems = validate_repo(str(repo))
+    assert (fmu_count, result_count, problems) == (4, 4, [])
