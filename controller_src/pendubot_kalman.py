@@ -10,6 +10,7 @@ with P(k|k) in Joseph form, valid for any gain. Gain modes: "steady" uses a fixe
 python-control's dlqe), "time_varying" uses M_k from the recursion above, which is the paper's (15)-(16) with the
 misprint in (16) corrected (R^-1 there must be (C P C' + R)^-1). The paper's predictor gain is L_k = Ad M_k.
 Output forms: "filter" gives x(k|k) (depends on y_k); "predictor" gives x(k|k-1) (depends on no current input).
+covariance(form) gives the error covariance of that estimate: P(k|k) or P(k|k-1).
 """
 import math
 
@@ -108,12 +109,27 @@ class DiscreteKalmanFilter:
     def estimate(self, y, form):
         return self.a_posteriori(y) if form == "filter" else list(self.x)
 
+    def _posterior_covariance(self, M):
+        """P(k|k) = (I - M C) P(k|k-1) (I - M C)' + M Rn M' (Joseph form: the true error covariance for any gain)."""
+        I_MC = matadd(identity(4), [[-v for v in row] for row in matmul(M, self.C)])
+        return matadd(matmul(matmul(I_MC, self.P), transpose(I_MC)), matmul(matmul(M, self.Rn), transpose(M)))
+
+    def covariance(self, form):
+        """Error covariance of what estimate(y, form) returns, without advancing (4x4, a new list).
+
+        "filter": P(k|k) of x(k|k), for the gain this step uses (steady M or M_k); "predictor": P(k|k-1) of x(k|k-1).
+        Neither depends on the measurement y_k: the covariance recursion is driven by Qn, Rn and the gains only.
+        With the steady gain it is the covariance under the model (Qn, Rn), not a re-designed optimum.
+        """
+        if form == "filter":
+            return self._posterior_covariance(self.gain())
+        return [list(r) for r in self.P]
+
     def step(self, y, u):
         """Use y_k and u_k, advance to x(k+1|k), P(k+1|k)."""
         M = self.gain()
         x_post = self.a_posteriori(y)
-        I_MC = matadd(identity(4), [[-v for v in row] for row in matmul(M, self.C)])
-        P_post = matadd(matmul(matmul(I_MC, self.P), transpose(I_MC)), matmul(matmul(M, self.Rn), transpose(M)))
+        P_post = self._posterior_covariance(M)
         self.x = [sum(a * x for a, x in zip(row, x_post)) + b[0] * u for row, b in zip(self.Ad, self.Bd)]
         self.P = matadd(matmul(matmul(self.Ad, P_post), transpose(self.Ad)), self.Qn)
 

@@ -2,12 +2,13 @@
 import math
 
 from pendubot_fmi_base import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from pendubot_fmi_base import nonfinite_inputs
+from pendubot_fmi_base import nonfinite_inputs, number_list
 import pendubot_kalman as kf
 import pendubot_kalman_defaults as defaults
 
 STATE = (("q1", "rad", "angle of link 1"), ("qd1", "rad/s", "angular velocity of link 1"),
          ("q2", "rad", "angle of link 2 relative to link 1"), ("qd2", "rad/s", "angular velocity of link 2"))
+VARIANCE_UNITS = ("rad2", "rad2/s2", "rad2", "rad2/s2")  # in the descriptions (pendubot.build knows no squared units)
 
 
 def _matrix_names(prefix, rows, cols):
@@ -28,7 +29,10 @@ class KalmanEstimator(Fmi2Slave):
     description = ("Discrete Kalman filter for the Pendubot linearized at the upright point; measures q1, q2; "
                    "state x = [q1 - q1_op, qd1, q2 - q2_op, qd2]. form 0: filter, outputs x(k|k) after using y_k; "
                    "form 1: predictor, outputs x(k|k-1). gain_mode 0: steady gain M; 1: time-varying gain "
-                   "(paper eqs. 15-16). u is the torque applied over the coming step (used in doStep only).")
+                   "(paper eqs. 15-16). u is the torque applied over the coming step (used in doStep only). "
+                   "var_q1, var_qd1, var_q2, var_qd2: diagonal of the error covariance of the reported estimate "
+                   "under the model (Qn, Rn): P(k|k) in form 0, P(k|k-1) in form 1 (P(0|-1) = P0); they depend "
+                   "on no input.")
     author = "Pendubot LQG component set"
     version = "0.1.0"
 
@@ -52,8 +56,13 @@ class KalmanEstimator(Fmi2Slave):
         self.integer("form", 0, "parameter", "output form: 0 filter x(k|k), 1 predictor x(k|k-1)", variability="fixed")
         self.integer("gain_mode", 0, "parameter", "gain: 0 steady (M), 1 time-varying from P0, Qn, Rn",
                      variability="fixed")
+        for index, ((name, _, _), unit) in enumerate(zip(STATE, VARIANCE_UNITS)):
+            self.real(f"var_{name}", 0.0, "output",
+                      f"variance of the error of the {name} estimate [{unit}]: diagonal of P(k|k) (form 0) or "
+                      f"P(k|k-1) (form 1)", getter=self._variance_getter(index))
         self._filter = None
         self._cache = (None, None)
+        self._variance_cache = (None, None)
         self.refresh_outputs()
 
     def _matrix(self, key):
@@ -67,17 +76,31 @@ class KalmanEstimator(Fmi2Slave):
 
     def _estimate(self):
         """Absolute-angle estimate for the current inputs, computed once per (inputs, step)."""
+        if self._filter is None:  # before initialization: the initial estimate (not cached: q1_0 ... may change)
+            x = self._x0()
+            return (x[0] + self.q1_op, x[1], x[2] + self.q2_op, x[3])
         key = (self.y1, self.y2, self.q1_op, self.q2_op, self._next_time)
         if self._cache[0] != key:
-            if self._filter is None:   # before initialization: the initial estimate
-                x = self._x0()
-            else:
-                x = self._filter.estimate(self._measurement(), kf.FORMS[int(self.form)])
+            x = self._filter.estimate(self._measurement(), kf.FORMS[int(self.form)])
             self._cache = (key, (x[0] + self.q1_op, x[1], x[2] + self.q2_op, x[3]))
         return self._cache[1]
 
     def _estimate_getter(self, index):
         return lambda: self._estimate()[index]
+
+    def _variances(self):
+        """Diagonal of the reported estimate's error covariance, computed once per step."""
+        if self._filter is None:  # before initialization: what initialization with the current parameters gives
+            P = self._new_filter().covariance(kf.FORMS[int(self.form)])
+            return [P[i][i] for i in range(4)]
+        key = self._next_time
+        if self._variance_cache[0] != key:
+            P = self._filter.covariance(kf.FORMS[int(self.form)])
+            self._variance_cache = (key, [P[i][i] for i in range(4)])
+        return self._variance_cache[1]
+
+    def _variance_getter(self, index):
+        return lambda: self._variances()[index]
 
     def parameter_problems(self):
         problems = []
@@ -95,22 +118,30 @@ class KalmanEstimator(Fmi2Slave):
             problems.append(f"parameter gain_mode = {self.gain_mode}; use 0 (steady) or 1 (time-varying)")
         return problems
 
+    def _new_filter(self):
+        return kf.DiscreteKalmanFilter(self._matrix("Ad"), self._matrix("Bd"), self._matrix("Qn"), self._matrix("Rn"),
+                                       self._x0(), self._matrix("P0"), M=self._matrix("M"),
+                                       gain_mode=kf.GAIN_MODES[int(self.gain_mode)])
+
     def initialize_state(self):
-        self._filter = kf.DiscreteKalmanFilter(self._matrix("Ad"), self._matrix("Bd"), self._matrix("Qn"),
-                                               self._matrix("Rn"), self._x0(), self._matrix("P0"),
-                                               M=self._matrix("M"), gain_mode=kf.GAIN_MODES[int(self.gain_mode)])
-        self._cache = (None, None)
+        self._filter = self._new_filter()
+        self._cache = self._variance_cache = (None, None)
 
     def apply_parameters(self):
         f = self._filter
         f.Ad, f.Bd, f.Qn, f.Rn, f.M_steady = (self._matrix(k) for k in ("Ad", "Bd", "Qn", "Rn", "M"))
-        self._cache = (None, None)
+        self._cache = self._variance_cache = (None, None)
 
     def input_problems(self):
         return nonfinite_inputs(self, ("y1", "y2", "u"))
 
     def advance(self, t, h):
+        before = self._filter.get_state()
         self._filter.step(self._measurement(), self.u)
+        after = self._filter.get_state()
+        if not all(math.isfinite(v) for v in after["x"] + [p for row in after["P"] for p in row]):
+            self._filter.set_state(before)  # the step is refused: keep the last good estimate and covariance
+            raise ArithmeticError("the estimate or its covariance became non-finite; check Ad, Bd, Qn, M and u")
 
     def internal_state(self):
         return None if self._filter is None else self._filter.get_state()
@@ -119,6 +150,12 @@ class KalmanEstimator(Fmi2Slave):
         if state is None:
             self._filter = None
         else:
+            if not (isinstance(state, dict) and sorted(state) == ["P", "x"] and isinstance(state["P"], list)
+                    and len(state["P"]) == 4):
+                raise ValueError(f"the filter state {state!r:.60} is malformed")
+            number_list(state["x"], 4, "the estimate x")
+            for row in state["P"]:
+                number_list(row, 4, "a row of the covariance P")
             self.initialize_state()
             self._filter.set_state(state)
-        self._cache = (None, None)
+        self._cache = self._variance_cache = (None, None)

@@ -1,6 +1,6 @@
 """NoiseSource FMU: thin FMI adapter over pendubot_noise. y_i = u_i + v_i, v_i ~ N(0, variance_i), held per step."""
 from pendubot_fmi_base import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from pendubot_fmi_base import nonfinite_inputs
+from pendubot_fmi_base import is_number, nonfinite_inputs, number_list
 import pendubot_noise as noise
 
 CHANNELS = 4
@@ -49,4 +49,10 @@ class NoiseSource(Fmi2Slave):
         return self._noise.get_state()
 
     def restore_internal_state(self, state):
+        # random.setstate checks the generator words but not gauss_next; check the shape before touching anything
+        if not (isinstance(state, dict) and sorted(state) == ["current", "rng"] and isinstance(state["rng"], list)
+                and len(state["rng"]) == 3 and isinstance(state["rng"][1], list)
+                and (state["rng"][2] is None or is_number(state["rng"][2]))):
+            raise ValueError(f"the noise generator state {state!r:.60} is malformed")
+        number_list(state["current"], CHANNELS, "the held noise sample")
         self._noise.set_state(state)

@@ -25,6 +25,7 @@ from pathlib import Path
 from pythonfmu import FmuBuilder
 
 from pendubot import FMU_DIR, ROOT
+from pendubot.native_proxy import wrap_binaries
 
 
 @dataclass(frozen=True)
@@ -125,8 +126,15 @@ def _forget_modules(stage):
 def _rewrite_archive(raw, target, slave):
     with zipfile.ZipFile(raw) as zin:
         members = {info.filename: zin.read(info.filename) for info in zin.infolist() if not info.is_dir()}
-    description = complete_model_description(members["modelDescription.xml"], slave, members)
-    members["modelDescription.xml"] = description
+    model_identifier = ET.fromstring(members["modelDescription.xml"]).find("CoSimulation").get("modelIdentifier")
+    wrap_binaries(members, model_identifier)  # loads in hosts without Python (native/README.md)
+    members["modelDescription.xml"] = complete_model_description(members["modelDescription.xml"], slave, members)
+    write_reproducible_zip(target, members)
+
+
+def write_reproducible_zip(target, members):
+    """Sorted members, fixed timestamps and modes, written beside target and renamed into place."""
+    target = Path(target)
     tmp = target.with_suffix(".fmu.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
         for name in sorted(members):
@@ -135,6 +143,21 @@ def _rewrite_archive(raw, target, slave):
             info.external_attr = 0o644 << 16
             zout.writestr(info, members[name])
     tmp.replace(target)
+
+
+def set_content_guid(root, members):
+    """GUID from the description (without its GUID) and every other member: same contents, same GUID."""
+    root.set("guid", "")
+    digest = hashlib.sha256(ET.tostring(root))
+    for name in sorted(members):
+        if name != "modelDescription.xml":
+            digest.update(name.encode() + members[name])
+    root.set("guid", "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, digest.hexdigest()))
+
+
+def serialize_description(root):
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
 
 def complete_model_description(xml_bytes, slave, members):
@@ -165,12 +188,5 @@ def complete_model_description(xml_bytes, slave, members):
     for unknown in root.find("ModelStructure").find("Outputs"):
         name = variables[int(unknown.get("index")) - 1].get("name")
         unknown.set("dependencies", " ".join(str(index_of[d]) for d in slave.dependencies[name]))
-    # GUID from the contents, so identical sources give identical FMUs
-    root.set("guid", "")
-    digest = hashlib.sha256(ET.tostring(root))
-    for name in sorted(members):
-        if name != "modelDescription.xml":
-            digest.update(name.encode() + members[name])
-    root.set("guid", "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, digest.hexdigest()))
-    ET.indent(root)
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
+    set_content_guid(root, members)
+    return serialize_description(root)

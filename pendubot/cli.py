@@ -1,4 +1,4 @@
-"""Command line: `pendubot run | paper | list | build | design` (see README.md)."""
+"""Command line: `pendubot run | paper | list | export-ssp | build | design` (see README.md)."""
 import argparse
 import sys
 from pathlib import Path
@@ -86,6 +86,12 @@ def cmd_paper(args):
     return 0 if all(r.status == "ok" for r in results.values()) else 1
 
 
+def cmd_export_ssp(args):
+    from pendubot.ssp import export_ssp
+    out = export_ssp(args.scenario, args.out, overrides=_parse_sets(args.set))
+    print(f"wrote {out}")
+
+
 def cmd_list(args):
     import tomllib
     for path in sorted(SCENARIO_DIR.glob("*.toml")):
@@ -115,6 +121,11 @@ def main(argv=None):
     p = sub.add_parser("paper", help="the paper's comparison: all shipped scenarios, Figures 4-9, metrics table")
     p.add_argument("--out", default="results/paper")
     p.set_defaults(func=cmd_paper)
+    p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (libcosim, other SSP tools)")
+    p.add_argument("scenario", help="a scenario TOML file, e.g. scenarios/lqg.toml")
+    p.add_argument("-o", "--out", required=True, help="the .ssp file to write")
+    p.add_argument("--set", action="append", metavar="INST.VAR=VALUE", help="override a parameter or start value")
+    p.set_defaults(func=cmd_export_ssp)
     p = sub.add_parser("list", help="list the shipped scenarios")
     p.set_defaults(func=cmd_list)
     args = parser.parse_args(argv)

@@ -8,7 +8,14 @@ through the FMI logger and reported as a failed doStep (fmi2Discard, the only no
 can return). Invalid parameters or inputs are reported at exitInitializationMode (logged) and on every doStep.
 Subclasses declare variables with `real`/`integer` (description, unit, dependencies) and implement
 `parameter_problems`, `initialize_state`, `input_problems`, `advance`, `internal_state`/`restore_internal_state`.
+
+The other calls can only return fmi2OK (any exception is fmi2Fatal), so a wrong call there is logged as an error and
+has no effect: a value reference that is unknown or of another type, a fixed parameter set after
+exitInitializationMode, setupExperiment after enterInitializationMode, a call in the wrong phase, and an FMU state
+that is not one this FMU saved (garbage bytes to deserialize, a tampered or foreign state) - such a state is
+checked before anything is changed and refused as a whole.
 """
+import json
 import math
 
 from pythonfmu import Fmi2Slave as _PythonFmuSlave
@@ -18,11 +25,38 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=4.0, step_size=0.01)
 TIME_TOLERANCE = 1e-9  # relative, for matching the communication point
+PHASES = ("instantiated", "initialization", "stepping", "terminated")
+STATE_KEYS = ("variables", "phase", "start_time", "next_time", "problems", "dirty", "ready", "internal")
+INVALID_STATE = "invalid FMU state"  # key of the marker that stands for bytes that are no serialized state
+INT32 = (-2 ** 31, 2 ** 31)
 
 
 def _clean(message):
-    # the FMI logger treats messages as printf formats
-    return str(message).replace("%", " percent")
+    # the FMI logger treats messages as printf formats; pythonfmu encodes them as UTF-8 (a lone surrogate would fail)
+    return str(message).replace("%", " percent").encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _short(exc, limit=200):
+    text = repr(exc)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def is_number(value):
+    """A JSON/Python number that converts to a float (bool is not a number here)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
+
+
+def number_list(value, length, what):
+    """`value` as a list of `length` floats, or ValueError saying what is wrong (for restoring internal state)."""
+    if not (isinstance(value, list) and len(value) == length and all(is_number(v) for v in value)):
+        raise ValueError(f"{what} must be a list of {length} numbers, not {value!r:.80}")
+    return [float(v) for v in value]
 
 
 class GuardedSlave(_PythonFmuSlave):
@@ -36,6 +70,7 @@ class GuardedSlave(_PythonFmuSlave):
         self._problems = []      # parameter problems found at initialization or after a tunable change
         self._parameters_dirty = False
         self._state_ready = False  # initialize_state has run (it is deferred while the parameters are invalid)
+        self._start_time = 0.0
         self._next_time = None
 
     # --- declaring variables -------------------------------------------------------------------------------
@@ -95,9 +130,80 @@ class GuardedSlave(_PythonFmuSlave):
     def warning(self, message):
         self.log(_clean(f"{self.instance_name}: {message}"), Fmi2Status.warning)
 
+    # --- variable access: pythonfmu raises (fmi2Fatal) on an unknown value reference or one of another type ---
+    def get_real(self, vrs):
+        return self._get_values(Real, "fmi2GetReal", vrs, float, math.nan)
+
+    def get_integer(self, vrs):
+        return self._get_values(Integer, "fmi2GetInteger", vrs, int, 0)
+
+    def get_boolean(self, vrs):
+        return self._get_values(None, "fmi2GetBoolean", vrs, bool, False)
+
+    def get_string(self, vrs):
+        return self._get_values(None, "fmi2GetString", vrs, str, "")
+
+    def set_real(self, vrs, values):
+        self._set_values(Real, "fmi2SetReal", vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._set_values(Integer, "fmi2SetInteger", vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._set_values(None, "fmi2SetBoolean", vrs, values)
+
+    def set_string(self, vrs, values):
+        self._set_values(None, "fmi2SetString", vrs, values)
+
+    def _variable(self, kind, call, vr):
+        var = self.vars.get(vr)
+        if var is None:
+            self.error(f"{call} with value reference {vr}, which this FMU does not have; "
+                       "take the value references from modelDescription.xml")
+        elif kind is None or not isinstance(var, kind):
+            self.error(f"{call} on {var.name} (value reference {vr}), which is a {type(var).__name__}; "
+                       f"use fmi2Get/Set{type(var).__name__}")
+            var = None
+        return var
+
+    def _get_values(self, kind, call, vrs, cast, missing):
+        values = []
+        for vr in vrs:
+            var = self._variable(kind, call, vr)
+            try:
+                value = missing if var is None else cast(var.getter())
+                if cast is int and not INT32[0] <= value < INT32[1]:
+                    raise OverflowError(f"{value} does not fit fmi2Integer")
+            except Exception as exc:
+                self.error(f"{call} of {var.name} failed: {_short(exc)}")
+                value = missing
+            values.append(value)
+        return values
+
+    def _set_values(self, kind, call, vrs, values):
+        for vr, value in zip(vrs, values):
+            var = self._variable(kind, call, vr)
+            if var is None:
+                continue
+            if (var.causality == Fmi2Causality.parameter and var.variability == Fmi2Variability.fixed
+                    and self._phase not in ("instantiated", "initialization")):
+                self.error(f"{call} on the fixed parameter {var.name} in phase '{self._phase}' ignored (it stays "
+                           f"{getattr(self, var.name)!r}); set fixed parameters before exitInitializationMode")
+                continue
+            try:
+                var.setter(value)
+            except Exception as exc:
+                self.error(f"{call} of {var.name} failed: {_short(exc)}")
+
     # --- FMI calls -----------------------------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._start_time = float(start_time)
+        if self._phase != "instantiated":
+            self.error(f"setupExperiment called in phase '{self._phase}' ignored; call it before "
+                       "enterInitializationMode")
+        elif not math.isfinite(start_time):
+            self.error(f"setupExperiment with start time {start_time} ignored; give a finite start time")
+        else:
+            self._start_time = float(start_time)
 
     def enter_initialization_mode(self):
         if self._phase != "instantiated":
@@ -110,7 +216,7 @@ class GuardedSlave(_PythonFmuSlave):
             self.error(f"exitInitializationMode called in phase '{self._phase}'; call enterInitializationMode first")
             return
         self._phase = "stepping"
-        self._next_time = getattr(self, "_start_time", 0.0)
+        self._next_time = self._start_time
         self._check_parameters()
         self._initialize_if_valid()
         for problem in self._problems:
@@ -138,7 +244,7 @@ class GuardedSlave(_PythonFmuSlave):
         if not (math.isfinite(h) and h > 0.0):
             self.error(f"doStep with step size {h}; the communication step must be a positive finite number")
             return False
-        if not math.isfinite(t) or abs(t - self._next_time) > TIME_TOLERANCE * max(1.0, abs(t)):
+        if not (math.isfinite(t) and abs(t - self._next_time) <= TIME_TOLERANCE * max(1.0, abs(t))):
             self.error(f"doStep at t = {t!r}, but the current communication point is t = {self._next_time!r}; "
                        "step from where the last step ended")
             return False
@@ -172,23 +278,85 @@ class GuardedSlave(_PythonFmuSlave):
     def _get_fmu_state(self):
         try:
             values = {v.name: getattr(self, v.name) for v in self.vars.values()}
-            return {"variables": values, "phase": self._phase, "next_time": self._next_time,
-                    "problems": list(self._problems), "dirty": self._parameters_dirty,
+            return {"variables": values, "phase": self._phase, "start_time": self._start_time,
+                    "next_time": self._next_time, "problems": list(self._problems), "dirty": self._parameters_dirty,
                     "ready": self._state_ready, "internal": self.internal_state()}
         except Exception as exc:
-            self.error(f"getFMUstate failed: {exc!r}")
-            return {}
+            self.error(f"getFMUstate failed: {_short(exc)}")
+            return {INVALID_STATE: f"getFMUstate failed: {_short(exc)}"}
 
     def _set_fmu_state(self, state):
         try:
-            for name, value in state["variables"].items():
-                setattr(self, name, value)
-            self._phase, self._next_time = state["phase"], state["next_time"]
-            self._problems = list(state["problems"])
-            self._parameters_dirty, self._state_ready = state["dirty"], state["ready"]
-            self.restore_internal_state(state["internal"])
+            self._check_fmu_state(state)
+            backup = self._get_fmu_state()
         except Exception as exc:
-            self.error(f"setFMUstate with an invalid state ({exc!r}); pass a state this FMU saved")
+            self.error(f"setFMUstate refused an invalid state ({_short(exc)}); nothing was changed. Pass a state "
+                       "that this model saved with getFMUstate or serialized with serializeFMUstate")
+            return
+        try:
+            self._apply_fmu_state(state)
+        except Exception as exc:  # e.g. a subclass found the internal state malformed: undo what was applied
+            try:
+                self._apply_fmu_state(backup)
+            except Exception as again:
+                self.error(f"setFMUstate could not restore the previous state ({_short(again)}); reset the instance")
+            self.error(f"setFMUstate refused an invalid state ({_short(exc)}); nothing was changed. Pass a state "
+                       "that this model saved with getFMUstate or serialized with serializeFMUstate")
+
+    def _check_fmu_state(self, state):
+        """ValueError unless `state` has the shape _get_fmu_state gives (the internal part is checked on restore)."""
+        if not isinstance(state, dict):
+            raise ValueError(f"a {type(state).__name__} is not an FMU state")
+        if INVALID_STATE in state:
+            raise ValueError(str(state[INVALID_STATE]))
+        if sorted(state) != sorted(STATE_KEYS):
+            raise ValueError(f"its keys are {sorted(state)!r:.200}, not {sorted(STATE_KEYS)}")
+        variables = state["variables"]
+        if not isinstance(variables, dict) or sorted(variables) != sorted(v.name for v in self.vars.values()):
+            raise ValueError("its variables are not those of this model (a state of another FMU?)")
+        for var in self.vars.values():
+            value = variables[var.name]
+            if isinstance(var, Integer):
+                if isinstance(value, bool) or not isinstance(value, int) or not INT32[0] <= value < INT32[1]:
+                    raise ValueError(f"{var.name} = {value!r:.40} is not a 32-bit integer")
+            elif not is_number(value):
+                raise ValueError(f"{var.name} = {value!r:.40} is not a number")
+        if state["phase"] not in PHASES:
+            raise ValueError(f"phase {state['phase']!r:.40} is not one of {PHASES}")
+        if not is_number(state["start_time"]):
+            raise ValueError(f"start_time = {state['start_time']!r:.40} is not a number")
+        if not (is_number(state["next_time"]) or (state["next_time"] is None and state["phase"] != "stepping")):
+            raise ValueError(f"next_time = {state['next_time']!r:.40} in phase {state['phase']!r}")
+        if not (isinstance(state["problems"], list) and all(isinstance(p, str) for p in state["problems"])):
+            raise ValueError("problems must be a list of messages")
+        if not (type(state["dirty"]) is bool and type(state["ready"]) is bool):
+            raise ValueError("dirty and ready must be true or false")
+
+    def _apply_fmu_state(self, state):
+        for var in self.vars.values():
+            value = state["variables"][var.name]
+            setattr(self, var.name, int(value) if isinstance(var, Integer) else float(value))
+        self._phase, self._start_time = state["phase"], float(state["start_time"])
+        self._next_time = None if state["next_time"] is None else float(state["next_time"])
+        self._problems = list(state["problems"])
+        self._parameters_dirty, self._state_ready = state["dirty"], state["ready"]
+        self.restore_internal_state(state["internal"])
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        try:
+            return json.dumps(state).encode("utf-8")
+        except Exception as exc:  # not a state this FMU made; deserializing the marker gives a logged refusal
+            return json.dumps({INVALID_STATE: f"serializeFMUstate of an invalid state: {_short(exc)}"}).encode()
+
+    @staticmethod
+    def _fmu_state_from_bytes(state):
+        # pythonfmu calls this on the class, so it cannot log; a marker makes setFMUstate refuse it with an error
+        try:
+            return json.loads(state.decode("utf-8"))
+        except Exception as exc:
+            return {INVALID_STATE: f"the {len(state)} bytes given to deSerializeFMUstate are not a serialized "
+                                   f"state of this model: {_short(exc, 120)}"}
 
     # --- to implement --------------------------------------------------------------------------------------
     def parameter_problems(self):
@@ -210,7 +378,9 @@ class GuardedSlave(_PythonFmuSlave):
         return None
 
     def restore_internal_state(self, state):
-        pass
+        """Take the internal part of a saved state; raise ValueError if it is malformed (nothing is then kept)."""
+        if state is not None:
+            raise ValueError(f"internal state {state!r:.40}, but this model keeps none")
 
 
 def nonfinite_inputs(slave, names):

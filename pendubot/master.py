@@ -6,7 +6,10 @@ every instance feeding one of its direct-feedthrough inputs), inputs without fee
 then does every FMU step over [t_k, t_k + h]. No delay is added: the chain noise -> estimator -> controller
 acts within the same instant, and the torque is held over the step, like the paper's Simulink model.
 Mode "jacobi": every FMU steps, then all values are exchanged (one step of delay per connection), which is
-how libcosim's fixed-step algorithm works; it exists for comparison with such masters.
+how libcosim's fixed-step algorithm works; it exists for comparison with such masters. As in libcosim, the
+exchange in initialization mode propagates start values through the feedthrough chain, and the first exchange
+after exitInitializationMode is a Jacobi one too (what an FMU uses over [t0, t0 + h] is what its sources output
+right after initialization), so libcosim runs of our SSP exports match this mode (tests/test_ssp.py).
 
 Extension points in the style of libcosim: observers (on_start, on_step, on_end) see every communication point;
 manipulators change inputs or parameters at given times (see TimedEvents).
@@ -248,7 +251,9 @@ class Master:
                 for m in self.manipulators:
                     m.before_exchange(self)
                 if sc.mode == "sampled-data" or k == 0:
-                    self.exchange(sampled=True)
+                    # jacobi, k = 0: one Jacobi exchange of the values after exitInitializationMode (as libcosim),
+                    # so the first step has the same one-step delay per connection as every other step
+                    self.exchange(sampled=sc.mode == "sampled-data")
                 self.notify()
                 for inst in self.instances.values():
                     self.call(inst, "doStep", inst.slave.doStep, self.time, sc.step_s)

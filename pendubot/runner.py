@@ -75,6 +75,25 @@ class Progress:
         self.stream.write(f"  ({_time.perf_counter() - self.t0:.2f} s wall)\n")
 
 
+class Deadline:
+    """Observer that stops a run once it has taken more than deadline_s seconds of wall time since `started`."""
+
+    def __init__(self, deadline_s, started=None):
+        self.deadline_s = float(deadline_s)
+        self.started = _time.perf_counter() if started is None else started
+
+    def on_start(self, master):
+        self.on_step(master, 0, master.time)
+
+    def on_step(self, master, k, t):
+        if _time.perf_counter() - self.started > self.deadline_s:
+            raise SimulationError(f"timeout: the run took more than {self.deadline_s:g} s of wall time; "
+                                  f"stopped at t = {t:.6g} s")
+
+    def on_end(self, master):
+        pass
+
+
 def apply_design(scenario):
     """Compute K, Ad, Bd, M, P0 from the [design] block with python-control and add them as component values.
     Values given explicitly in [components.*.values] win over designed ones."""
@@ -196,7 +215,11 @@ def write_json(path, obj):
     _atomic_write(path, lambda f: f.write(text))
 
 
-def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=False, mode=None, warn=print):
+def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=False, mode=None, warn=print,
+                 deadline_s=None):
+    """deadline_s: optional wall-time budget in seconds, counted from this call; a run still going then stops
+    at the next communication point with status "failed" and an error starting with "timeout"."""
+    started = _time.perf_counter()
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, overrides)
     if mode:
@@ -207,6 +230,8 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
             scenario.record.append(var)
     recorder = Recorder()
     observers = [recorder] + ([Progress()] if progress else [])
+    if deadline_s is not None:
+        observers.append(Deadline(deadline_s, started))
     master = Master(scenario, observers=observers, warn=warn)
     if scenario.events:
         master.manipulators.append(TimedEvents(scenario, master.instances))

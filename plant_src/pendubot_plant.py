@@ -2,10 +2,11 @@
 import math
 
 from pendubot_fmi_base import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from pendubot_fmi_base import nonfinite_inputs
+from pendubot_fmi_base import nonfinite_inputs, number_list
 import pendubot_dynamics as dyn
 
 STATE_NAMES = ("q1", "q2", "qd1", "qd2")
+MAX_SUBSTEPS = 1000  # a bound, so that a huge value cannot make one doStep run for hours
 PHYSICAL = (("m1", "kg", "mass of link 1"), ("m2", "kg", "mass of link 2"),
             ("l1", "m", "length of link 1"), ("l2", "m", "length of link 2"),
             ("lc1", "m", "distance from joint 1 to the centre of mass of link 1"),
@@ -39,7 +40,8 @@ class PendubotPlant(Fmi2Slave):
         for name, start, unit in (("q1_0", math.pi / 2, "rad"), ("q2_0", 0.0, "rad"),
                                   ("qd1_0", 0.0, "rad/s"), ("qd2_0", 0.0, "rad/s")):
             self.real(name, start, "parameter", f"initial value of {name[:-2]}", unit, variability="fixed")
-        self.integer("substeps", 10, "parameter", "RK4 substeps per communication step (>= 1)", variability="fixed")
+        self.integer("substeps", 10, "parameter", f"RK4 substeps per communication step (1 to {MAX_SUBSTEPS})",
+                     variability="fixed")
         self._s = self._initial_state()
         self.refresh_outputs()
 
@@ -66,6 +68,9 @@ class PendubotPlant(Fmi2Slave):
             problems.append(f"parameter tau_max = {self.tau_max} must be positive")
         if int(self.substeps) < 1:
             problems.append(f"parameter substeps = {self.substeps} must be at least 1")
+        elif int(self.substeps) > MAX_SUBSTEPS:
+            problems.append(f"parameter substeps = {self.substeps} must be at most {MAX_SUBSTEPS}; for more accuracy "
+                            "use a smaller communication step")
         return problems
 
     def initialize_state(self):
@@ -76,7 +81,10 @@ class PendubotPlant(Fmi2Slave):
 
     def advance(self, t, h):
         tau = max(-self.tau_max, min(self.tau_max, self.tau))
-        s = dyn.integrate(self._params(), self._s, tau, h, int(self.substeps))
+        try:
+            s = dyn.integrate(self._params(), self._s, tau, h, int(self.substeps))
+        except (ArithmeticError, ValueError):  # e.g. cos(inf) in an RK4 stage that already overflowed
+            s = (math.nan,)
         if not all(math.isfinite(v) for v in s):
             raise ArithmeticError("the state became non-finite; reduce the step or check the parameters")
         self._s = s
@@ -85,4 +93,4 @@ class PendubotPlant(Fmi2Slave):
         return list(self._s)
 
     def restore_internal_state(self, state):
-        self._s = tuple(state)
+        self._s = tuple(number_list(state, 4, "the plant state (q1, q2, qd1, qd2)"))

@@ -47,7 +47,8 @@ RATES = {
 DEPENDENCIES = {
     "PendubotPlant": {name: [] for name in ("q1", "q2", "qd1", "qd2", "energy")},
     "NoiseSource": {f"y{i}": [f"u{i}"] for i in range(1, 5)},
-    "KalmanEstimator": {name: ["y1", "y2"] for name in ("q1", "qd1", "q2", "qd2")},
+    "KalmanEstimator": {**{name: ["y1", "y2"] for name in ("q1", "qd1", "q2", "qd2")},
+                        **{f"var_{name}": [] for name in ("q1", "qd1", "q2", "qd2")}},  # P is independent of y
     "LqrGain": {"tau": ["q1", "q2", "qd1", "qd2"]},
 }
 

@@ -1,0 +1,244 @@
+"""SSP export/import (pendubot/ssp.py) and libcosim runs of the exports (pendubot/libcosim_run.py).
+
+- the export validates against the SSP 1.0 schema (fmpy's read_ssd, plus the inline parameter sets it skips),
+  and holds what libcosim needs: literal prefixes, typed connectors with units, one binding per component with
+  every (designed) value, the step in the OSP FixedStepAlgorithm annotation;
+- export -> import gives bit-identical runs in both modes;
+- a misspelt or non-settable value is refused by the exporter (libcosim would only warn);
+- libcosim runs of the shipped scenarios equal our Jacobi mode to 1e-9 (they differ by about 1e-13: libcosim
+  passes doStep the step h_k = t_(k+1) - t_k of its nanosecond clock converted to seconds, which differs from
+  0.01 in the last bits for some k).
+"""
+import copy
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.ssp.ssd import read_ssd
+from lxml import etree
+
+from pendubot.runner import apply_design, run_scenario
+from pendubot.scenario import ScenarioError, load_scenario
+from pendubot.ssp import NSMAP, export_ssp, import_ssp, validate_ssp
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = ("lqr_nominal", "lqr_noisy", "lqg", "lqg_torque_disturbance")
+QUIET = dict(warn=lambda message: None)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """scenario name -> Path of its .ssp export (made once for this module)."""
+    out = tmp_path_factory.mktemp("ssp")
+    return {name: export_ssp(ROOT / "scenarios" / f"{name}.toml", out / f"{name}.ssp", **QUIET) for name in SHIPPED}
+
+
+def ssd_root(ssp_file):
+    with zipfile.ZipFile(ssp_file) as zf:
+        return etree.fromstring(zf.read("SystemStructure.ssd"))
+
+
+def rewrite_ssd(src, dst, edit):
+    """Copy an .ssp with its SystemStructure.ssd text passed through edit(text) -> text."""
+    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w") as zo:
+        for item in zi.infolist():
+            data = zi.read(item.filename)
+            if item.filename == "SystemStructure.ssd":
+                data = edit(data.decode()).encode()
+            zo.writestr(item, data)
+    return dst
+
+
+# --- the export ----------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", SHIPPED)
+def test_export_validates_and_binds_every_designed_value(exported, name):
+    ssp = exported[name]
+    read_ssd(str(ssp), validate=True)   # raises on a schema violation
+    validate_ssp(ssp)                   # also the inline ssv:ParameterSet elements, OSP annotation, connector types
+    with zipfile.ZipFile(ssp) as zf:
+        members = zf.namelist()
+        text = zf.read("SystemStructure.ssd").decode()
+    scenario = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    apply_design(scenario)
+    assert "SystemStructure.ssd" in members
+    assert sorted(m for m in members if m != "SystemStructure.ssd") == sorted(
+        {f"resources/{c.fmu.name}" for c in scenario.components.values()})
+    for literal in ("<ssd:System ", "<ssc:Real", "<ssv:ParameterSet", "<osp:FixedStepAlgorithm"):
+        assert literal in text, f"libcosim matches the literal prefix {literal}"
+
+    root = etree.fromstring(text.encode())
+    algo = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm",
+                     NSMAP)
+    assert float(algo.get("baseStepSize")) == scenario.step_s
+    units = {u.get("name") for u in root.iterfind("ssd:Units/ssc:Unit", NSMAP)}
+    assert {"rad", "rad/s", "N.m"} <= units
+    components = {c.get("name"): c for c in root.iterfind("ssd:System/ssd:Elements/ssd:Component", NSMAP)}
+    assert sorted(components) == sorted(scenario.components)
+    for comp_name, comp in scenario.components.items():
+        element = components[comp_name]
+        for connector in element.iterfind("ssd:Connectors/ssd:Connector", NSMAP):
+            typed = [child for child in connector if child.tag.startswith(f"{{{NSMAP['ssc']}}}")]
+            assert len(typed) == 1, f"{comp_name}.{connector.get('name')} needs one type element"
+            if typed[0].get("unit") is not None:
+                assert typed[0].get("unit") in units
+        bindings = element.findall("ssd:ParameterBindings/ssd:ParameterBinding", NSMAP)
+        assert len(bindings) == (1 if comp.values else 0), "libcosim applies only the first binding"
+        bound = {}
+        for p in element.iterfind(".//ssv:Parameter", NSMAP):
+            (typed,) = list(p)
+            bound[p.get("name")] = typed.get("value")
+        assert list(bound) == list(comp.values)
+        for var_name, value in comp.values.items():
+            number = float(bound[var_name])
+            assert number == value, f"{comp_name}.{var_name}: bound {bound[var_name]}, scenario {value!r}"
+    if "lqg" in name:
+        kalman = {p.get("name") for p in components["kalman"].iterfind(".//ssv:Parameter", NSMAP)}
+        assert {"Ad_11", "Bd_4", "M_42", "P0_44", "Qn_11", "Rn_22"} <= kalman
+    lqr = {p.get("name") for p in components["lqr"].iterfind(".//ssv:Parameter", NSMAP)}
+    assert {"K1", "K2", "K3", "K4"} <= lqr
+    connections = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+                   for c in root.iterfind("ssd:System/ssd:Connections/ssd:Connection", NSMAP)]
+    assert connections == [c.source + c.target for c in scenario.connections]
+
+
+def test_validation_is_really_performed(exported, tmp_path):
+    """read_ssd rejects an invalid SSD; an invalid inline parameter set passes read_ssd (the SSD schema admits it
+    as lax xs:any) but not validate_ssp."""
+    src = exported["lqg"]
+    no_kind = rewrite_ssd(src, tmp_path / "no_kind.ssp",
+                          lambda t: t.replace('<ssd:Connector name="tau" kind="input">', '<ssd:Connector name="tau">',
+                                              1))
+    with pytest.raises(Exception, match="kind"):
+        read_ssd(str(no_kind), validate=True)
+    with pytest.raises(ScenarioError, match="not a valid SSP 1.0 archive"):
+        validate_ssp(no_kind)
+
+    bad_value = rewrite_ssd(src, tmp_path / "bad_value.ssp",
+                            lambda t: t.replace('<ssv:Real value="1.5807963267948966"', '<ssv:Real value="abc"', 1))
+    read_ssd(str(bad_value), validate=True)   # the gap validate_ssp closes
+    with pytest.raises(ScenarioError, match="not a valid ssv:ParameterSet"):
+        validate_ssp(bad_value)
+
+    no_osp = rewrite_ssd(src, tmp_path / "no_osp.ssp",
+                         lambda t: t.replace('type="com.opensimulationplatform"', 'type="org.example.other"'))
+    with pytest.raises(ScenarioError, match="FixedStepAlgorithm"):
+        validate_ssp(no_osp)
+
+
+def _scenario_copy(tmp_path, name, edit):
+    """A shipped scenario rewritten into tmp_path (FMU paths made absolute), text passed through edit."""
+    text = (ROOT / "scenarios" / f"{name}.toml").read_text().replace('"../fmus/', f'"{ROOT / "fmus"}/')
+    path = tmp_path / f"{name}_edited.toml"
+    path.write_text(edit(text))
+    return path
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda t: t.replace("variance1 = 0.001, variance2", "varience1 = 0.001, variance2"),
+     r"line \d+: components\.noise\.values\.varience1: NoiseSource\.fmu has no variable 'varience1'; "
+     r"did you mean 'variance1'\? libcosim would only warn and ignore it"),
+    (lambda t: t.replace('[components.lqr]\nfmu = "', '[components.lqr]\nvalues = { tau = 1.0 }\nfmu = "'),
+     r"components\.lqr\.values\.tau: tau is continuous output; an SSP parameter binding .* sets parameters and "
+     r"inputs only"),
+    (lambda t: t.replace("seed = 1,", "seed = 1.5,"),
+     r"components\.noise\.values\.seed = 1\.5: seed is Integer, the value must be an integer"),
+    (lambda t: t + '\n[[events]]\nat_s = 1.0\nvariable = "lqr.K1"\nvalue = -50.0\n',
+     r"SSP 1\.0 has no timed events"),
+])
+def test_exporter_refuses_what_libcosim_would_silently_drop(tmp_path, edit, message):
+    scenario = _scenario_copy(tmp_path, "lqg", edit)
+    out = tmp_path / "refused.ssp"
+    with pytest.raises(ScenarioError, match=message) as info:
+        export_ssp(scenario, out, **QUIET)
+    assert str(scenario) in str(info.value)
+    assert not out.exists() and not list(tmp_path.glob("*.tmp"))
+
+
+def test_step_must_be_whole_nanoseconds(tmp_path):
+    scenario = load_scenario(ROOT / "scenarios" / "lqr_nominal.toml")
+    scenario.step_s, scenario.stop_s = 2.5e-10, 1e-9
+    with pytest.raises(ScenarioError, match="not a whole number of nanoseconds"):
+        export_ssp(scenario, tmp_path / "x.ssp", **QUIET)
+
+
+def test_export_leaves_a_given_scenario_unchanged(tmp_path):
+    scenario = load_scenario(ROOT / "scenarios" / "lqg.toml")
+    before = copy.deepcopy(scenario.components["lqr"].values)
+    export_ssp(scenario, tmp_path / "lqg.ssp", **QUIET)
+    assert scenario.components["lqr"].values == before   # apply_design ran on a copy
+
+
+# --- import: the round trip ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", SHIPPED)
+def test_round_trip_gives_bit_identical_runs_in_both_modes(exported, name, tmp_path):
+    imported = import_ssp(exported[name], extract_dir=tmp_path / "x")
+    original = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    assert (imported.title, imported.start_s, imported.stop_s, imported.step_s, imported.mode, imported.record,
+            imported.metrics) == (original.title, original.start_s, original.stop_s, original.step_s, original.mode,
+                                  original.record, original.metrics)
+    assert [c.text for c in imported.connections] == [c.text for c in original.connections]
+    for mode in ("sampled-data", "jacobi"):
+        a = run_scenario(ROOT / "scenarios" / f"{name}.toml", mode=mode, **QUIET)
+        b = run_scenario(copy.deepcopy(imported), mode=mode, **QUIET)
+        assert a.status == b.status == "ok", (a.error, b.error)
+        assert np.array_equal(a.time, b.time)
+        assert list(a.signals) == list(b.signals)
+        for signal in a.signals:
+            assert np.array_equal(a.signals[signal], b.signals[signal]), f"{mode}: {signal} differs"
+        assert a.metrics == b.metrics
+
+
+def test_import_refuses_what_the_runner_cannot_express(exported, tmp_path):
+    transformed = rewrite_ssd(exported["lqr_nominal"], tmp_path / "lt.ssp", lambda t: t.replace(
+        'endElement="plant" endConnector="tau"/>',
+        'endElement="plant" endConnector="tau"><ssc:LinearTransformation factor="2.0"/></ssd:Connection>'))
+    validate_ssp(transformed)   # valid SSP
+    with pytest.raises(ScenarioError, match="transformation"):
+        import_ssp(transformed, extract_dir=tmp_path / "x")
+
+
+# --- libcosim ------------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def libcosim():
+    pytest.importorskip("libcosimpy", reason="libcosimpy (PyPI) is not installed: pip install libcosimpy")
+    from pendubot import libcosim_run
+    return libcosim_run
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_libcosim_equals_our_jacobi_mode(exported, libcosim, name):
+    jacobi = run_scenario(ROOT / "scenarios" / f"{name}.toml", mode="jacobi", **QUIET)
+    assert jacobi.status == "ok", jacobi.error
+    sc = jacobi.scenario
+    time, signals = libcosim.run_ssp_in_libcosim(exported[name], sc.stop_s, sc.step_s, list(jacobi.signals))
+    assert len(time) == len(jacobi.time) == sc.steps + 1
+    np.testing.assert_allclose(time, jacobi.time, rtol=0, atol=1e-12)
+    worst = max(float(np.max(np.abs(signals[n] - jacobi.signals[n]))) for n in jacobi.signals)
+    assert worst < 1e-9, f"libcosim and our Jacobi mode differ by {worst}"
+    # the default sampled-data mode has no delay per connection: far from libcosim
+    sampled = run_scenario(ROOT / "scenarios" / f"{name}.toml", **QUIET)
+    assert float(np.max(np.abs(signals["plant.q1"] - sampled.signals["plant.q1"]))) > 1e-3
+
+
+def test_libcosim_only_warns_about_a_misspelt_parameter(exported, libcosim, tmp_path):
+    """Why the exporter checks every name: libcosim runs a misspelt binding with the FMU's default instead."""
+    misspelt = rewrite_ssd(exported["lqr_nominal"], tmp_path / "misspelt.ssp",
+                           lambda t: t.replace('name="K1"', 'name="K_1"'))
+    _, good = libcosim.run_ssp_in_libcosim(exported["lqr_nominal"], 4.0, 0.01, ["lqr.tau"])
+    _, bad = libcosim.run_ssp_in_libcosim(misspelt, 4.0, 0.01, ["lqr.tau"])
+    assert 0 < float(np.max(np.abs(good["lqr.tau"] - bad["lqr.tau"]))) < 1e-4   # the paper's printed K1, not ours
+
+
+def test_jacobi_mode_delays_the_first_step_like_every_other():
+    """Without libcosim: in Jacobi mode the torque over [t_k, t_k + h] (recorded at t_k) is the LQR of the noisy
+    measurement of t_(k-1), for k = 0 too (it comes from the values of initialization mode, as in libcosim), never
+    of the same instant."""
+    result = run_scenario(ROOT / "scenarios" / "lqr_noisy.toml", mode="jacobi", **QUIET)
+    assert result.status == "ok", result.error
+    s, values = result.signals, result.scenario.components["lqr"].values
+    K = np.array([values[f"K{i}"] for i in range(1, 5)])
+    x = np.column_stack([s["noise.y1"] - np.pi / 2, s["noise.y3"], s["noise.y2"], s["noise.y4"]])
+    tau_of_y = -x @ K
+    np.testing.assert_allclose(s["lqr.tau"][1:], tau_of_y[:-1], rtol=0, atol=1e-9)
+    assert abs(s["lqr.tau"][0] - tau_of_y[0]) > 1e-2

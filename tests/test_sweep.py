@@ -1,0 +1,251 @@
+"""Scenario sweeps (pendubot/sweep.py): parsing, expansion, failures kept, resume, same results on every backend.
+
+Runs are shortened to a few tenths of a second ([experiment] stop_s) so the whole file stays well under a minute.
+The Dask test uses a real LocalCluster with 2 worker processes on this machine, addressed like a remote scheduler.
+"""
+import json
+import math
+import os
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from pendubot import ROOT
+from pendubot import sweep as sw
+
+SCENARIOS = ROOT / "scenarios"
+DETERMINISTIC = lambda table: table.drop_columns([c for c in sw.NONDETERMINISTIC_COLUMNS if c in table.column_names])
+
+
+def write_sweep(tmp_path, text, name="s.toml"):
+    path = tmp_path / name
+    path.write_text(text.replace("@S", str(SCENARIOS)))
+    return path
+
+
+SMALL = """
+title = "small"
+base = ["@S/lqr_noisy.toml", "@S/lqg.toml"]
+seed = 11
+[experiment]
+stop_s = 0.2
+[axes.noise_variance]
+values = [1e-4, 1e-3]
+set = ["noise.variance1", "noise.variance2", "noise.variance3", "noise.variance4"]
+[monte_carlo]
+runs = 2
+seeds = ["noise.seed"]
+[monte_carlo.parameters]
+"plant.m1" = { distribution = "uniform", relative = 0.25 }
+"""
+
+
+# --- the sweep file ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("text, message", [
+    ('base = "@S/lqg.toml"\nworkers = 2\n', r"s\.toml, line 2: unknown key 'workers'"),
+    ('base = "missing.toml"\n', r"base scenario 'missing.toml' not found"),
+    ('base = "@S/lqg.toml"\n[axes]\n"plant.mass1" = [0.1]\n', r"line 3: .*has no variable 'mass1'"),
+    ('base = "@S/lqg.toml"\n[axes]\n"ctrl.K1" = [1.0]\n', r"has no component 'ctrl'"),
+    ('base = "@S/lqg.toml"\n[axes]\n"plant.q1" = [1.0]\n', r"plant\.q1 is output"),
+    ('base = "@S/lqr_nominal.toml"\n[axes]\n"design.Rn" = [[0.1, 0.1]]\n', r"has no design\.kalman_component"),
+    ('base = "@S/lqg.toml"\n[axes]\n"design.lqr_X" = [1]\n', r"not a design setting"),
+    ('base = "@S/lqg.toml"\n[monte_carlo]\nruns = 3\n[monte_carlo.parameters]\n'
+     '"plant.m1" = { distribution = "gauss", std = 1 }\n', r"line 5: .*unknown distribution 'gauss'"),
+    ('base = "@S/lqg.toml"\n[monte_carlo]\nruns = 3\n[monte_carlo.parameters]\n'
+     '"plant.m1" = { distribution = "uniform", low = 1 }\n', r"takes \{high, low\} or \{relative\}"),
+    ('base = "@S/lqg.toml"\n[monte_carlo]\nruns = 3\nseeds = ["plant.m1"]\n', r"plant\.m1 is Real, a seed must be Integer"),
+    ('base = "@S/lqg.toml"\ncombine = "one_at_a_time"\n[axes]\n"plant.m1" = [0.1, 0.2]\n', r"needs default"),
+    ('base = "@S/lqg.toml"\n[axes]\n"noise.seed" = [1.5]\n', r"noise\.seed is Integer; 1\.5 is not a whole number"),
+])
+def test_bad_sweep_files_are_refused_naming_file_and_key(tmp_path, text, message):
+    path = write_sweep(tmp_path, text)
+    with pytest.raises(sw.SweepError, match=message):
+        sw.expand(sw.load_sweep(path))
+
+
+def test_a_design_that_cannot_be_computed_is_refused_before_anything_runs(tmp_path):
+    path = write_sweep(tmp_path, 'base = "@S/lqr_nominal.toml"\n[axes]\n"design.lqr_Q" = [[1, 1, 1]]\n')
+    with pytest.raises(sw.SweepError, match=r"design \{'lqr_Q': \[1, 1, 1\]\} for base lqr_nominal fails"):
+        sw.run_sweep(path, out_dir=tmp_path / "out", workers=0, progress=False)
+    assert not (tmp_path / "out" / "parts").exists()
+
+
+# --- expansion --------------------------------------------------------------------------------------------------
+def test_expansion_is_deterministic_with_stable_ids_and_derived_seeds(tmp_path):
+    specs = sw.expand(sw.load_sweep(write_sweep(tmp_path, SMALL)))
+    again = sw.expand(sw.load_sweep(write_sweep(tmp_path, SMALL)))
+    assert [s.run_id for s in specs] == [s.run_id for s in again]
+    assert len(specs) == 2 * 2 * 2 and len({s.run_id for s in specs}) == 8
+    assert [(s.base, s.axes["noise_variance"], s.draw) for s in specs[:3]] == [
+        ("lqr_noisy", 1e-4, 0), ("lqr_noisy", 1e-4, 1), ("lqr_noisy", 1e-3, 0)]
+    for s in specs:   # common random numbers: draw d has the same seed and masses at every point and base
+        twin = specs[s.draw]
+        assert s.overrides["noise.seed"] == twin.overrides["noise.seed"] and s.seed == twin.seed
+        assert s.overrides["plant.m1"] == twin.overrides["plant.m1"]
+        assert 0.075 <= s.overrides["plant.m1"] <= 0.125   # 0.1 kg (Table 2) +- 25 percent
+        assert 0 <= s.overrides["noise.seed"] < 2 ** 31 and s.design == {}   # design stays nominal: a mismatch
+    assert specs[0].overrides["noise.seed"] != specs[1].overrides["noise.seed"]
+    # a new grid value adds runs but changes no existing run's id or draws
+    wider = sw.expand(sw.load_sweep(write_sweep(tmp_path, SMALL.replace("[1e-4, 1e-3]", "[1e-4, 1e-3, 1e-2]"))))
+    assert {s.run_id for s in specs} < {s.run_id for s in wider}
+    # another sweep seed: other draws
+    other = sw.expand(sw.load_sweep(write_sweep(tmp_path, SMALL.replace("seed = 11", "seed = 12"))))
+    assert not {s.run_id for s in specs} & {s.run_id for s in other}
+
+
+def test_one_at_a_time_offsets_and_deduplicated_noise_free_draws(tmp_path):
+    text = """
+base = ["@S/lqr_nominal.toml", "@S/lqg.toml"]
+combine = "one_at_a_time"
+[axes.q1_offset]
+linspace = [-0.02, 0.02, 3]
+set = "plant.q1_0"
+op = "add"
+origin = 1.5707963267948966
+default = 0.0
+[axes.q2_offset]
+values = [-0.01, 0.0, 0.01]
+set = "plant.q2_0"
+op = "add"
+default = 0.0
+[monte_carlo]
+runs = 4
+seeds = ["noise.seed"]
+"""
+    sweep = sw.load_sweep(write_sweep(tmp_path, text))
+    specs = sw.expand(sweep)
+    points = 3 + 3 - 1   # the centre is shared by both lines
+    assert len(specs) == points * 1 + points * 4   # lqr_nominal has no noise: its 4 draws are one run
+    assert sweep.duplicates == points * 3
+    centre = [s for s in specs if s.axes == {"q1_offset": 0.0, "q2_offset": 0.0}]
+    assert len(centre) == 1 + 4
+    first = specs[0]
+    assert first.axes == {"q1_offset": -0.02, "q2_offset": 0.0}
+    assert first.overrides["plant.q1_0"] == pytest.approx(math.pi / 2 - 0.02, abs=1e-15)
+    assert first.overrides["plant.q2_0"] == 0.0   # origin = nominal, here the base's value 0
+
+
+def test_design_weight_axis_recomputes_the_gain_with_python_control(tmp_path):
+    from pendubot import design
+    text = 'base = "@S/lqr_nominal.toml"\n[axes]\n"design.lqr_R" = [1.0, 10.0]\n"design.plant.m1" = [0.1, 0.12]\n'
+    specs = sw.expand(sw.load_sweep(write_sweep(tmp_path, text)))
+    assert len(specs) == 4
+    from plant_src.pendubot_dynamics import PendubotParameters
+    for spec in specs:
+        scenario = sw._build_scenario(spec)
+        A, B = design.linear_model(PendubotParameters.paper(m1=spec.design["plant.m1"]))
+        K = design.lqr_gain(A, B, design.PAPER_LQR_Q, np.array([[spec.design["lqr_R"]]])).ravel()
+        got = [scenario.components["lqr"].values[f"K{i}"] for i in range(1, 5)]
+        np.testing.assert_allclose(got, K, rtol=1e-12)
+    assert specs[0].design == {"lqr_R": 1.0, "plant.m1": 0.1}
+    # the paper's K (README) for the nominal weights
+    np.testing.assert_allclose([sw._build_scenario(specs[0]).components["lqr"].values[f"K{i}"] for i in range(1, 5)],
+                               [-59.8531, -38.7811, -59.8290, -37.1507], rtol=1e-5)
+
+
+# --- failures are rows ------------------------------------------------------------------------------------------
+def test_failing_and_timed_out_runs_are_recorded_and_the_others_finish(tmp_path):
+    text = """
+base = "@S/lqr_nominal.toml"
+[experiment]
+stop_s = 0.2
+[axes]
+"plant.m1" = [0.1, -1.0, 0.08]
+"""
+    result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", workers=0, progress=False)
+    rows = result.table.to_pylist()
+    assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    bad = rows[1]
+    assert bad["error_kind"] == "fmu_error" and "doStep" in bad["error"] and bad["success"] is False
+    assert bad["set.plant.m1"] == -1.0 and bad["steps"] >= 1
+    assert rows[0]["success"] and rows[0]["steps"] == 21 and rows[0]["metric.balanced"]
+    summary = {r["plant.m1"]: r for r in result.summary}
+    assert summary[-1.0]["failed"] == 1 and summary[-1.0]["success_rate"] == 0.0
+    assert (tmp_path / "out" / "summary.csv").is_file() and result.files[-1].suffix == ".png"
+
+    slow = 'base = "@S/lqr_nominal.toml"\ntimeout_s = 0.5\n[experiment]\nstop_s = 30.0\n[axes]\n"plant.m1" = [0.1, 0.08]\n'
+    result = sw.run_sweep(write_sweep(tmp_path, slow, "slow.toml"), out_dir=tmp_path / "slow", workers=0,
+                          progress=False, plots=False)
+    rows = result.table.to_pylist()
+    assert [r["error_kind"] for r in rows] == ["timeout", "timeout"]   # 3000 steps take several seconds
+    assert rows[0]["error"].startswith("timeout: the run took more than 0.5 s") and rows[0]["steps"] < 3001
+    assert all(r["wall_s"] < 3.0 for r in rows)
+
+
+def test_the_worker_turns_any_exception_into_a_failed_row(tmp_path):
+    spec = sw.expand(sw.load_sweep(write_sweep(tmp_path, 'base = "@S/lqg.toml"\n')))[0]
+    spec.base_ref = ("abs", str(tmp_path / "gone.toml"))
+    row = sw.run_spec(spec)
+    assert row["status"] == "failed" and row["error_kind"] == "exception"
+    assert row["error"].startswith("FileNotFoundError") and row["run_id"] == spec.run_id
+
+
+def crash_or_hang(spec):
+    """Worker function for the pool test: run 1 kills its worker process, run 2 hangs, the others run."""
+    if spec.index == 1:
+        os._exit(3)
+    if spec.index == 2:
+        time.sleep(600)
+    return sw.run_spec(spec)
+
+
+def test_pool_survives_a_crashing_and_a_hanging_run(tmp_path):
+    text = 'base = "@S/lqr_nominal.toml"\ntimeout_s = 3\n[experiment]\nstop_s = 0.1\n[axes]\n"plant.m2" = [0.07, 0.075, 0.08, 0.085, 0.09]\n'
+    executor = sw.LocalPoolExecutor(2, grace_s=0.5)
+    result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", executor=executor,
+                          fn=crash_or_hang, progress=False, plots=False)
+    rows = result.table.to_pylist()
+    assert [r["status"] for r in rows] == ["ok", "failed", "failed", "ok", "ok"]
+    assert rows[1]["error_kind"] == "crash" and "also when run alone" in rows[1]["error"]
+    assert rows[2]["error_kind"] == "timeout" and "worker was killed" in rows[2]["error"]
+
+
+# --- results: parts, resume, same numbers on every backend ----------------------------------------------------------
+def test_interrupted_sweep_resumes_without_redoing_finished_runs(tmp_path):
+    path, out = write_sweep(tmp_path, SMALL), tmp_path / "out"
+    first = sw.run_sweep(path, out_dir=out, workers=0, limit=3, progress=False, plots=False)
+    assert first.table.num_rows == 3 and not first.complete
+    before = {r["run_id"]: r for r in sw.read_rows(out / "parts").values()}
+    with pytest.raises(sw.SweepError, match="already holds 3 finished run"):
+        sw.run_sweep(path, out_dir=out, workers=0, progress=False)
+    done = sw.run_sweep(path, out_dir=out, workers=0, resume=True, progress=False, plots=False)
+    assert (done.runs_skipped, done.runs_done_now, done.table.num_rows) == (3, 5, 8) and done.complete
+    after = {r["run_id"]: r for r in done.table.to_pylist()}
+    for run_id, row in before.items():   # untouched: same wall time and finish stamp, not rerun
+        assert after[run_id]["finished_at"] == row["finished_at"] and after[run_id]["wall_s"] == row["wall_s"]
+    assert [r["index"] for r in done.table.to_pylist()] == list(range(8))
+    assert len(list((out / "parts").glob("*.parquet"))) == 1   # compacted
+    again = sw.run_sweep(path, out_dir=out, workers=0, resume=True, progress=False, plots=False)
+    assert again.runs_done_now == 0 and DETERMINISTIC(again.table).equals(DETERMINISTIC(done.table))
+    meta = json.loads(pq.read_table(out / "results.parquet").schema.metadata[b"pendubot.sweep"])
+    assert meta["bases"] == ["lqr_noisy", "lqg"] and meta["axes"][0]["name"] == "noise_variance"
+
+
+@pytest.fixture(scope="module")
+def dask_cluster():
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    yield cluster
+    cluster.close()
+
+
+def test_same_results_with_1_and_2_local_workers_and_a_dask_cluster(tmp_path, dask_cluster):
+    path = write_sweep(tmp_path, SMALL)
+    one = sw.run_sweep(path, out_dir=tmp_path / "w1", workers=1, progress=False, plots=False)
+    two = sw.run_sweep(path, out_dir=tmp_path / "w2", workers=2, progress=False)
+    dask = sw.run_sweep(path, out_dir=tmp_path / "dask", dask=dask_cluster.scheduler_address, progress=False,
+                        plots=False)
+    for result in (one, two, dask):
+        assert result.table.num_rows == 8 and set(result.table.column("status").to_pylist()) == {"ok"}
+    assert DETERMINISTIC(one.table).equals(DETERMINISTIC(two.table))
+    assert DETERMINISTIC(one.table).equals(DETERMINISTIC(dask.table))
+    assert len(set(two.table.column("worker").to_pylist())) == 2
+    assert len(set(dask.table.column("worker").to_pylist())) == 2
+    # LQG is far smoother than LQR on noisy states (README: RMS torque 10 times lower)
+    rms = {(r["base"], r["noise_variance"]): r["median_rms_u"] for r in one.summary}
+    assert rms[("lqg", 1e-3)] < 0.3 * rms[("lqr_noisy", 1e-3)]
+    assert (tmp_path / "w2" / "vs_axis_noise_variance.png").is_file()
+    peak = max(two.table.column("worker_peak_rss_mb").to_pylist())
+    assert 20 < peak < 400
