@@ -27,6 +27,14 @@ class ScenarioError(ValueError):
     """A mistake in a scenario file; the message names the file, the key and what to change."""
 
 
+def locate(path, text, needle):
+    """'file, line N' for the first line of text containing needle (tomllib gives no positions)."""
+    for number, line in enumerate(text.splitlines(), start=1):
+        if needle in line:
+            return f"{path}, line {number}"
+    return str(path)
+
+
 @dataclass
 class Component:
     name: str
@@ -71,11 +79,7 @@ class Scenario:
         return int(round((self.stop_s - self.start_s) / self.step_s))
 
     def where(self, needle):
-        """'file, line N' for the first line containing needle (tomllib gives no positions)."""
-        for number, line in enumerate(self.text.splitlines(), start=1):
-            if needle in line:
-                return f"{self.path}, line {number}"
-        return str(self.path)
+        return locate(self.path, self.text, needle)
 
     def error(self, needle, message):
         return ScenarioError(f"{self.where(needle)}: {message}")
