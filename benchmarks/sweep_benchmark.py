@@ -17,11 +17,14 @@
 
 Prints a table and writes benchmarks/results/sweep_benchmark.json.
 """
-import argparse
-import copy
+import os
+
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):   # honest CPU times: no BLAS threads
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
 import json
 import math
-import os
 import platform
 import statistics
 import sys
@@ -91,11 +94,12 @@ def direct_lqg_run(scenario):
 def fmi_overhead(repeats):
     quiet = lambda message: None
     run_scenario(LQG, warn=quiet)            # warm-up: imports, first FMU load
-    end_to_end, loop_fmi = [], []
+    end_to_end, loop_fmi, cpu_fmi = [], [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = run_scenario(LQG, warn=quiet)
         end_to_end.append(time.perf_counter() - t0)
+        cpu_fmi.append(time.process_time() - c0)
         loop_fmi.append(result.wall_s)
     designed = load_scenario(LQG)
     apply_design(designed)
@@ -105,9 +109,9 @@ def fmi_overhead(repeats):
     index = {"plant.q1": 1, "plant.q2": 2, "plant.qd1": 3, "plant.qd2": 4, "kalman.q1": 10, "kalman.qd1": 11,
              "kalman.q2": 12, "kalman.qd2": 13, "lqr.tau": 14}
     agreement = max(float(np.max(np.abs(np.array([r[index[n]] for r in rows]) - result.signals[n]))) for n in names)
-    direct_e2e, direct_loop = [], []
+    direct_e2e, direct_loop, cpu_direct = [], [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sc = load_scenario(LQG)
         apply_design(sc)
         t1 = time.perf_counter()
@@ -120,11 +124,14 @@ def fmi_overhead(repeats):
                    "noise.y4": data[:, 9], "lqr.tau": data[:, 14]}
         compute_metrics(sc, data[:, 0], signals)
         direct_e2e.append(time.perf_counter() - t0)
+        cpu_direct.append(time.process_time() - c0)
         direct_loop.append(t2 - t1)
     med = statistics.median
     return {"runner_end_to_end_s": med(end_to_end), "runner_master_run_s": med(loop_fmi),
             "direct_end_to_end_s": med(direct_e2e), "direct_loop_s": med(direct_loop),
             "ratio_end_to_end": med(end_to_end) / med(direct_e2e), "ratio_loop": med(loop_fmi) / med(direct_loop),
+            "runner_end_to_end_cpu_s": med(cpu_fmi), "direct_end_to_end_cpu_s": med(cpu_direct),
+            "ratio_end_to_end_cpu": med(cpu_fmi) / med(cpu_direct),
             "max_abs_difference": agreement, "repeats": repeats}
 
 
@@ -167,7 +174,9 @@ def _mc_sweep_file(folder, runs, name="lqg_mc.toml"):
 
 
 def throughput(executor, runs, folder):
-    specs = sw.expand(sw.load_sweep(_mc_sweep_file(folder, runs)))
+    sweep = sw.load_sweep(_mc_sweep_file(folder, runs))
+    specs = sw.expand(sweep)
+    sw.check_runs(sweep, specs)   # as run_sweep: the design is computed here, once
     stamps, rows = [], []
     t0 = time.perf_counter()
     with executor:
@@ -181,7 +190,9 @@ def throughput(executor, runs, folder):
     assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows if r["status"] != "ok"][:3]
     return {"runs": runs, "wall_s": total, "runs_per_s": runs / total, "steady_runs_per_s": steady,
             "workers_used": workers, "peak_rss_mb": max(r["worker_peak_rss_mb"] for r in rows),
-            "rows": [{k: r[k] for k in ("metric.rms_u", "seed")} for r in rows]}
+            "median_run_wall_s": statistics.median(r["wall_s"] for r in rows),
+            "median_run_cpu_s": statistics.median(r["cpu_s"] for r in rows),
+            "rows": sorted((r["index"], r["run_id"], r["metric.rms_u"], r["metric.max_abs_q1"]) for r in rows)}
 
 
 def mc_sweep(runs, folder):
@@ -216,7 +227,7 @@ def main(argv=None):
         report["throughput_dask_2"] = td = throughput(sw.DaskExecutor("local", 2), args.throughput_runs, folder)
     except sw.SweepError as exc:
         report["throughput_dask_2"] = td = {"error": str(exc)}
-    same = all(a == b for a, b in zip(t1["rows"], t2["rows"])) and ("rows" not in td or t1["rows"] == td["rows"])
+    same = t1["rows"] == t2["rows"] and ("rows" not in td or t1["rows"] == td["rows"])
     for entry in (t1, t2, td):
         entry.pop("rows", None)
     report["same_results_all_backends"] = same
@@ -231,6 +242,8 @@ def main(argv=None):
          f"{fo['direct_end_to_end_s'] * 1e3:.0f} ms direct", f"ratio {fo['ratio_end_to_end']:.2f}", "<= 1.3"),
         ("FMI overhead, loop only (Master.run vs bare loop)", f"{fo['runner_master_run_s'] * 1e3:.0f} ms vs "
          f"{fo['direct_loop_s'] * 1e3:.0f} ms", f"ratio {fo['ratio_loop']:.2f}", "<= 1.3"),
+        ("  same, CPU time of this process", f"{fo['runner_end_to_end_cpu_s'] * 1e3:.0f} ms vs "
+         f"{fo['direct_end_to_end_cpu_s'] * 1e3:.0f} ms", f"ratio {fo['ratio_end_to_end_cpu']:.2f}", "<= 1.3"),
         ("  trajectories agree (max abs difference)", "", f"{fo['max_abs_difference']:.1e}", ""),
         ("one sweep run, design cached / computed", f"{rc['run_spec_design_cached_s'] * 1e3:.0f} / "
          f"{rc['run_spec_design_computed_s'] * 1e3:.0f} ms", f"cache saves {rc['design_cache_saves_s'] * 1e3:.0f} ms",
@@ -241,6 +254,10 @@ def main(argv=None):
         (f"throughput, 2 local workers ({t2['runs']} runs)", f"{t2['runs_per_s']:.2f} runs/s",
          f"steady {t2['steady_runs_per_s']:.2f}", ""),
         ("  speed-up 2 vs 1 local workers", f"{speedup:.2f}x", f"steady {steady_speedup:.2f}x", ">= 1.8"),
+        ("  one run in a worker: wall / CPU, 1 worker", f"{t1['median_run_wall_s'] * 1e3:.0f} / "
+         f"{t1['median_run_cpu_s'] * 1e3:.0f} ms", "", ""),
+        ("  one run in a worker: wall / CPU, 2 workers", f"{t2['median_run_wall_s'] * 1e3:.0f} / "
+         f"{t2['median_run_cpu_s'] * 1e3:.0f} ms", "", ""),
     ]
     if "runs_per_s" in td:
         lines.append((f"throughput, Dask LocalCluster 2 workers ({td['runs']} runs)", f"{td['runs_per_s']:.2f} runs/s",
@@ -253,7 +270,9 @@ def main(argv=None):
                       f"{mc['runs_per_s']:.2f} runs/s", "<= 40 s"))
     lines.append(("peak memory per worker (max RSS)", f"{peak:.0f} MB", "", "<= 200 MB"))
     width = max(len(a) for a, *_ in lines)
-    print(f"\n{'measurement':<{width}}  {'value':<28}{'':<22}target")
+    print(f"\n{'measurement':<{width}}  {'value':<28}{'':<22}target"
+          f"\n(load average {report['machine']['load_avg_1min_at_start']:.2f} at start, "
+          f"{os.getloadavg()[0]:.2f} at end; other processes on the machine slow the wall times)")
     for a, b, c, d in lines:
         print(f"{a:<{width}}  {b:<28}{c:<22}{d}")
     report["load_avg_1min_at_end"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

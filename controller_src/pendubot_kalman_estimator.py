@@ -142,6 +142,9 @@ class KalmanEstimator(Fmi2Slave):
         if not all(math.isfinite(v) for v in after["x"] + [p for row in after["P"] for p in row]):
             self._filter.set_state(before)  # the step is refused: keep the last good estimate and covariance
             raise ArithmeticError("the estimate or its covariance became non-finite; check Ad, Bd, Qn, M and u")
+        # the caches are keyed on the communication point, which does not move when h is below the spacing of
+        # doubles at t (e.g. t = 1e16): drop them whenever the filter advances
+        self._cache = self._variance_cache = (None, None)
 
     def internal_state(self):
         return None if self._filter is None else self._filter.get_state()

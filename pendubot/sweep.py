@@ -50,11 +50,15 @@ keyed by (sweep seed, draw index, target name), so they do not depend on the wor
 adding a target or a grid value never changes the others' draws.
 
 Results: out/parts/*.parquet, written as runs finish (at least once a second), consolidated at the end into
-out/results.parquet (atomically), one row per run: run_id, index, base, draw, seed, axis.*, set.*, design.*,
-status ("ok" | "failed"), success (ok and stayed balanced), error_kind, error, metric.*, steps, wall_s, worker,
-worker_peak_rss_mb, warnings. Every column except wall_s, worker, worker_peak_rss_mb and finished_at is the same for
-any worker count or backend. A failed run (an FMU error, a diverged state, a timeout, a crashed worker, any Python
-exception) is recorded with its error and never stops the others. --resume skips every run_id already in parts/.
+out/results.parquet (atomically), one row per run: run_id, index, base, base_file, draw, seed, axis.*, set.*,
+design.*, status ("ok" | "failed"), success (ok and stayed balanced), error_kind (timeout | diverged | fmu_error |
+crash | exception), error, metric.*, steps, wall_s, cpu_s, worker, worker_peak_rss_mb, warnings, finished_at.
+Every column except wall_s, cpu_s, worker, worker_peak_rss_mb and finished_at is the same for any worker count or
+backend. A failed run (an FMU error, a diverged state, a timeout, a crashed worker, any Python exception) is recorded
+with its error and never stops the others. --resume skips every run_id already in parts/.
+
+Execution: the submitting process checks everything and computes each distinct design once (python-control);
+workers (a local process pool, or Dask distributed) only load the scenario, set the values and run the master.
 """
 import argparse
 import copy
@@ -96,7 +100,7 @@ NEEDS_LQR = {"lqr_Q", "lqr_R", "lqr_method"}
 NEEDS_KALMAN = {"Qn", "Rn"}
 DEFAULT_TIMEOUT_S = 120.0
 SEED_MODULUS = 2 ** 31 - 1   # FMI Integer is 32-bit signed
-NONDETERMINISTIC_COLUMNS = ("wall_s", "worker", "worker_peak_rss_mb", "finished_at")
+NONDETERMINISTIC_COLUMNS = ("wall_s", "cpu_s", "worker", "worker_peak_rss_mb", "finished_at")
 
 
 class SweepError(ValueError):
@@ -503,6 +507,7 @@ class RunSpec:
     stop_s: float = None
     timeout_s: float = None
     timeseries: bool = False
+    designed: dict = None       # {inst: {parameter: value}} from the [design] block, set by check_runs
 
     def inputs(self):
         row = {"run_id": self.run_id, "index": self.index, "base": self.base, "base_file": self.base_file,
@@ -676,29 +681,30 @@ def _row_value(v):
 
 
 def check_runs(sweep, specs):
-    """Static checks before anything runs: per base, the scenario with the first run's settings passes the
-    master's checks (variables, causality, connections); every distinct design is computed once."""
+    """Before anything runs: per base, the scenario with the first run's settings must pass the master's static
+    checks (variables, causality, connections); every distinct design is computed here, once, with python-control,
+    and handed to its runs (spec.designed), so that workers never compute a design (nor import python-control)."""
     from pendubot.master import Master
     from pendubot.runner import apply_design
-    checked_design, checked_base = set(), set()
+    checked_base, designs = set(), {}
     for spec in specs:
-        scenario = None
+        spec.designed = None
         if spec.base not in checked_base:
             checked_base.add(spec.base)
+            try:
+                Master(_build_scenario(spec, cache=False), warn=lambda message: None)
+            except ScenarioError as exc:
+                raise SweepError(f"{sweep.path}: base {spec.base} with this sweep's settings does not check: "
+                                 f"{exc}") from None
+        key = (spec.base, json.dumps(spec.design, sort_keys=True))
+        if key not in designs:
             scenario = _build_scenario(spec, cache=False)
             try:
-                Master(copy.deepcopy(scenario), warn=lambda message: None)
-            except ScenarioError as exc:
-                raise SweepError(f"{sweep.path}: base {spec.base} with this sweep's settings does not check: {exc}")
-        key = (spec.base, json.dumps(spec.design, sort_keys=True))
-        if spec.design and key not in checked_design:
-            checked_design.add(key)
-            scenario = scenario or _build_scenario(spec, cache=False)
-            try:
-                apply_design(scenario)
+                designs[key] = apply_design(scenario) if scenario.design else {}
             except Exception as exc:
                 raise SweepError(f"{sweep.path}: design {spec.design} for base {spec.base} fails: "
                                  f"{type(exc).__name__}: {exc}") from None
+        spec.designed = designs[key]
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -728,7 +734,12 @@ def _build_scenario(spec, cache=True):
         else:
             design[name] = value
     scenario.design = design
-    if cache and design:
+    if getattr(spec, "designed", None) is not None and design:   # computed by check_runs in the submitting process
+        for inst, values in spec.designed.items():
+            for name, value in values.items():
+                scenario.components[inst].values.setdefault(name, value)
+        scenario.design = {}
+    elif cache and design:   # a spec that did not go through check_runs: compute once per process
         from pendubot.runner import apply_design
         dkey = json.dumps([key, mtime, design, scenario.step_s], sort_keys=True, default=repr)
         designed = _CACHE["designs"].get(dkey)
@@ -753,14 +764,14 @@ def run_spec(spec):
 
 def _run_spec(spec):
     from pendubot.runner import run_scenario
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     row = spec.inputs()
     warnings = []
     status, error, metrics, steps, series = "failed", "", {}, 0, None
     try:
         scenario = _build_scenario(spec)
-        with _warnings.catch_warnings():   # metrics of a run that failed at its first step: empty means
-            _warnings.filterwarnings("ignore", category=RuntimeWarning, message="(Mean of empty slice|invalid value)")
+        with _warnings.catch_warnings():   # numpy on a run that failed at its first step: empty means
+            _warnings.filterwarnings("ignore", category=RuntimeWarning)   # and overflow in a diverged run's metrics
             result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s)
         status = "ok" if result.status == "ok" else "failed"
         error, metrics, steps = result.error, result.metrics, len(result.time)
@@ -773,6 +784,7 @@ def _run_spec(spec):
     row.update(_outcome(status, error, metrics))
     row["steps"] = steps
     row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - cpu0
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     row["worker_peak_rss_mb"] = _peak_rss_mb()
     row["warnings"] = " | ".join(w for w in warnings if w.startswith("warning"))
@@ -812,7 +824,8 @@ def _failed_row(spec, error, kind=None):
     row.update(_outcome("failed", error, {}))
     if kind:
         row["error_kind"] = kind
-    row.update(steps=0, wall_s=float("nan"), worker="", worker_peak_rss_mb=float("nan"), warnings="")
+    row.update(steps=0, wall_s=float("nan"), cpu_s=float("nan"), worker="", worker_peak_rss_mb=float("nan"),
+               warnings="")
     return row
 
 
@@ -856,10 +869,13 @@ class LocalPoolExecutor:
     A worker that dies (a crash in an FMU) breaks the pool: the runs it held are rerun one at a time in a fresh pool,
     and the one that kills its worker again is recorded as failed (error_kind "crash"). A run that gives no answer
     within its timeout plus a grace period (it hangs inside an FMU call, where the in-run deadline cannot act) has
-    its worker killed and is recorded as failed (error_kind "timeout")."""
+    its worker killed and is recorded as failed (error_kind "timeout"). Every recycle_after runs per worker the pool
+    is drained and started afresh: loading and freeing FMUs leaks about 0.1 MB per run in the worker."""
 
-    def __init__(self, workers=None, start_method=None, grace_s=None):
+    def __init__(self, workers=None, start_method=None, grace_s=None, recycle_after=200):
         self.workers = max(1, int(workers or os.cpu_count() or 1))
+        self.recycle_after = recycle_after   # runs per worker, then fresh workers (bounds slow memory growth)
+        self.started_in_pool = 0
         import multiprocessing
         methods = multiprocessing.get_all_start_methods()
         self.start_method = start_method or ("forkserver" if "forkserver" in methods else "spawn")
@@ -881,8 +897,9 @@ class LocalPoolExecutor:
         from concurrent.futures import ProcessPoolExecutor
         ctx = multiprocessing.get_context(self.start_method)
         if self.start_method == "forkserver":
-            ctx.set_forkserver_preload(["pendubot.runner", "pendubot.design"])   # the slow imports, once
+            ctx.set_forkserver_preload(["pendubot.runner"])   # numpy, fmpy: imported once, before any FMU loads
         self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=_worker_init)
+        self.started_in_pool = 0
 
     def _stop(self, kill=False):
         if self.pool is None:
@@ -902,8 +919,14 @@ class LocalPoolExecutor:
         pending, suspects, inflight = deque(specs), deque(), {}
 
         def fill():   # suspects of a crash run alone, one at a time; otherwise one run per worker
+            if self.recycle_after and self.started_in_pool >= self.recycle_after * self.workers:
+                if inflight:
+                    return   # let the pool drain, then start fresh workers
+                self._stop()
+                self._new_pool()
             isolating = bool(suspects)
             while len(inflight) < (1 if isolating else self.workers) and (suspects or (pending and not isolating)):
+                self.started_in_pool += 1
                 spec = suspects.popleft() if suspects else pending.popleft()
                 future = self.pool.submit(fn, spec)   # may wait for a worker process to start
                 inflight[future] = (spec, time.perf_counter(), isolating)
@@ -993,11 +1016,44 @@ class DaskExecutor:
             self.cluster.close()
         return False
 
+    def check_workers(self, specs):
+        """Every worker must import the same pendubot version and find every base scenario (and its FMUs)."""
+        import pendubot
+        refs = sorted({spec.base_ref for spec in specs})
+
+        def probe(refs):   # runs on each worker; serialized by value, so it works before pendubot is found
+            import importlib
+            from pathlib import Path as P
+            try:
+                pkg = importlib.import_module("pendubot")
+            except Exception as exc:
+                return {"error": f"cannot import pendubot ({exc!r})"}
+            missing = [t for k, t in refs if not ((pkg.ROOT / t) if k == "root" else P(t)).is_file()]
+            return {"version": pkg.__version__, "missing": missing}
+
+        try:
+            answers = self.client.run(probe, refs)
+        except Exception as exc:
+            raise SweepError(f"--dask {self.address}: could not check the workers ({type(exc).__name__}: {exc})")
+        for worker, answer in answers.items():
+            if "error" in answer:
+                raise SweepError(f"Dask worker {worker}: {answer['error']}; install this project (pip install "
+                                 "-e '.[dask]') in the Python environment of every worker machine")
+            if answer["version"] != pendubot.__version__:
+                raise SweepError(f"Dask worker {worker} has pendubot {answer['version']}, this machine "
+                                 f"{pendubot.__version__}; install the same version everywhere")
+            if answer["missing"]:
+                raise SweepError(f"Dask worker {worker} does not find {answer['missing']}; give every worker the "
+                                 "project's files (a checkout, or a shared file system for files outside it)")
+
     def run(self, specs, fn=run_spec):
+        self.check_workers(specs)
         pending = deque(specs)
-        window = 2 * max(self.n_threads, 1)
+        window, looked = 2 * max(self.n_threads, 1), time.perf_counter()
         futures = {}   # key -> (spec, submitted at, future)
         while pending or futures:
+            if time.perf_counter() - looked > 5.0:   # workers may join (or leave) during the sweep
+                window, looked = 2 * max(sum(self.client.nthreads().values()), 1), time.perf_counter()
             while pending and len(futures) < window:
                 spec = pending.popleft()
                 future = self.client.submit(fn, spec, pure=False, retries=0)
@@ -1039,7 +1095,7 @@ def make_executor(workers=None, dask=None):
 # results: part files as runs finish, one consolidated table at the end
 # ---------------------------------------------------------------------------------------------------------------
 COLUMN_ORDER = ("run_id", "index", "base", "base_file", "draw", "seed", "axis.", "set.", "design.", "status",
-                "success", "error_kind", "error", "metric.", "steps", "wall_s", "worker", "worker_peak_rss_mb",
+                "success", "error_kind", "error", "metric.", "steps", "wall_s", "cpu_s", "worker", "worker_peak_rss_mb",
                 "warnings", "finished_at")
 
 
@@ -1358,7 +1414,7 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
         files = [out / "results.parquet"] + write_summary(out, summary)
         if plots and table.num_rows:
             from pendubot import sweep_plots
-            files += sweep_plots.make_plots(table, sweep.meta(), out)
+            files += sweep_plots.make_plots(table, sweep.meta(), out, warn=log)
         stale = len(set(done) - current)
         if stale:
             log(f"note: {stale} recorded run(s) in {out}/parts are not part of this sweep any more (kept, not in "

@@ -39,7 +39,7 @@ def plot_results(out_dir):
     return make_plots(table, meta, out_dir)
 
 
-def make_plots(table, meta, out_dir):
+def make_plots(table, meta, out_dir, warn=print):
     rows = table.to_pylist()
     specs = (meta.get("report") or {}).get("plots") or [{"kind": "vs_axis", "x": a["name"]} for a in meta["axes"]
                                                           if len(a["values"]) <= 60]
@@ -52,7 +52,11 @@ def make_plots(table, meta, out_dir):
         default_name = f"vs_axis_{spec.get('x') or meta['axes'][0]['name']}.png" if kind == "vs_axis" else f"{kind}.png"
         name = spec.get("file") or default_name
         path = Path(out_dir) / name
-        fig = draw(rows, meta, spec)
+        try:
+            fig = draw(rows, meta, spec)
+        except Exception as exc:   # a figure must never cost the results (they are written before)
+            warn(f"warning: figure {name} ({kind}) failed: {type(exc).__name__}: {exc}")
+            continue
         if fig is not None:
             _save(fig, path)
             files.append(path)
@@ -111,6 +115,12 @@ def wilson(successes, n, z=1.96):
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _error_bars(rate, lo_hi):
+    """errorbar's yerr from rates and (low, high) intervals; never negative (rounding at rates 0 and 1)."""
+    return np.array([[max(0.0, r - lo) for r, (lo, _) in zip(rate, lo_hi)],
+                     [max(0.0, hi - r) for r, (_, hi) in zip(rate, lo_hi)]]).reshape(2, len(rate))
+
+
 def success_by(rows, column):
     """x value -> (runs, successes) for the rows given."""
     out = {}
@@ -165,7 +175,7 @@ def plot_vs_axis(rows, meta, spec):
         pos = xs if numeric else [order.index(x) for x in xs]
         rate = [stats[x][1] / stats[x][0] for x in xs]
         lo_hi = [wilson(stats[x][1], stats[x][0]) for x in xs]
-        err = np.array([[r - lo for r, (lo, _) in zip(rate, lo_hi)], [hi - r for r, (_, hi) in zip(rate, lo_hi)]])
+        err = _error_bars(rate, lo_hi)
         panels[0].errorbar(pos, rate, yerr=err, marker=MARKERS[k % len(MARKERS)], capsize=3, label=labels[base])
         for panel, metric in zip(panels[1:], metrics):
             med, q1, q3, px = [], [], [], []
@@ -328,7 +338,7 @@ def plot_mismatch(rows, meta, spec):
         centres, runs, wins = _bins(mine, meta, parameters, width)
         rate = [w / n for w, n in zip(wins, runs)]
         lo_hi = [wilson(w, n) for w, n in zip(wins, runs)]
-        err = np.array([[r - lo for r, (lo, _) in zip(rate, lo_hi)], [hi - r for r, (_, hi) in zip(rate, lo_hi)]])
+        err = _error_bars(rate, lo_hi)
         panel.errorbar(100 * np.array(centres) + 0.3 * (k - len(groups) / 2), rate, yerr=err, capsize=3,
                        marker=MARKERS[k % len(MARKERS)], label=text)
     panel.set_xlabel(f"largest relative deviation of {', '.join(parameters)} from nominal [percent] "

@@ -95,6 +95,26 @@ if __name__ != "__main__":
         assert summary["ok_steps"] > 0 and summary["bad_values"] > 0
 
 
+    def test_kalman_outputs_follow_the_filter_when_time_cannot_move(open_fmu):
+        """Found by the 2000-example run: at t = 1e16 a step of 0.01 leaves the communication point where it was
+        (0.01 is below the spacing of doubles there), but the filter advances; the estimator's output caches were
+        keyed on the communication point and kept showing the values from before. Reference: the plain filter."""
+        from controller_src import pendubot_kalman as kf
+        from controller_src import pendubot_kalman_defaults as kd
+        P0 = [[1e-2 if i == j else 0.0 for j in range(4)] for i in range(4)]
+        fmu = open_fmu("KalmanEstimator")
+        fmu.initialize(start_time=1e16, gain_mode=1, **{f"P0_{i + 1}{j + 1}": P0[i][j] for i in range(4)
+                                                         for j in range(4)})
+        reference = kf.DiscreteKalmanFilter(kd.AD, kd.BD, kd.QN, kd.RN, [0.0] * 4, P0, M=kd.M,
+                                            gain_mode="time_varying")
+        fmu.set(y1=HALF_PI + 0.01, y2=-0.01, u=0.0)
+        for k in range(4):
+            expected = reference.covariance("filter")
+            assert fmu.get("var_q1", "var_qd1", "var_q2", "var_qd2") == [expected[i][i] for i in range(4)], k
+            assert fmu.do_step(1e16, 0.01) == 0, fmu.errors()
+            reference.step([0.01, -0.01], 0.0)
+
+
 # --- the fuzzer (runs in the subprocess) --------------------------------------------------------------------
 
 REAL_EXTREMES = (math.nan, math.inf, -math.inf, 1e308, -1e308, 1.7976931348623157e308, 5e-324, -5e-324,
@@ -376,7 +396,8 @@ class Driver:
         return status, new, self.values()
 
     def op_step_at(self, offset, h):
-        t = (self.t if self.t is not None else self.start) + offset
+        now = self.t if self.t is not None else self.start
+        t = now + offset * max(1.0, abs(now))  # off by at least 1e-6 relative; the FMUs accept 1e-9
         status, _, new = self.inst.do_step(t, h)
         assert status == 2 and new, f"doStep at a wrong time t = {t} (expected {self.t}) gave {status}: {new}"
         self.clean = False
@@ -541,8 +562,8 @@ def strategies(info):
     any_int = st.one_of(st.sampled_from(INT_EXTREMES), st.integers(-2 ** 31, 2 ** 31 - 1))
 
     @st.composite
-    def set_op(draw, variables, legal_only=False):
-        v = info.by_name[draw(st.sampled_from([v.name for v in variables]))]
+    def set_op(draw, names, legal_only=False):  # names, not fmpy variables: hypothesis reprs its arguments
+        v = info.by_name[draw(st.sampled_from(names))]
         if legal_only or draw(st.integers(0, 3)):  # mostly legal values, so that runs get deep into stepping
             value = draw(legal[v.name]) if v.name in legal else info.start(v)
             return ("set", v.name, value, True)
@@ -574,10 +595,10 @@ def strategies(info):
     index = st.integers(0, 50)
     start = st.one_of(st.just(0.0), st.sampled_from((1.5, -3.0, 1e9, math.nan, math.inf)), st.floats(-1e3, 1e3))
     return {
-        "set": set_op(info.settable),
-        "set_input": set_op(info.inputs),
-        "legal_set": set_op([v for v in info.settable if v.name in legal], legal_only=True),
-        "legal_input": set_op(info.inputs, legal_only=True),
+        "set": set_op([v.name for v in info.settable]),
+        "set_input": set_op([v.name for v in info.inputs]),
+        "legal_set": set_op([v.name for v in info.settable if v.name in legal], legal_only=True),
+        "legal_input": set_op([v.name for v in info.inputs], legal_only=True),
         "legal_step": legal_step,
         "get_all": st.just(("get_all",)),
         "step": step,

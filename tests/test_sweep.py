@@ -6,6 +6,7 @@ The Dask test uses a real LocalCluster with 2 worker processes on this machine, 
 import json
 import math
 import os
+import sys
 import time
 
 import numpy as np
@@ -154,9 +155,13 @@ stop_s = 0.2
 [axes]
 "plant.m1" = [0.1, -1.0, 0.08]
 """
-    result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", workers=0, progress=False)
+    result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", workers=0, progress=False,
+                          timeseries=True)
     rows = result.table.to_pylist()
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    series = pq.read_table(tmp_path / "out" / "timeseries" / f"{rows[0]['run_id']}.parquet")
+    assert series.num_rows == 21 and series.column("time").to_pylist()[-1] == pytest.approx(0.2)
+    assert "plant.q1" in series.column_names
     bad = rows[1]
     assert bad["error_kind"] == "fmu_error" and "doStep" in bad["error"] and bad["success"] is False
     assert bad["set.plant.m1"] == -1.0 and bad["steps"] >= 1
@@ -188,7 +193,9 @@ def crash_or_hang(spec):
         os._exit(3)
     if spec.index == 2:
         time.sleep(600)
-    return sw.run_spec(spec)
+    row = sw.run_spec(spec)
+    row["worker_imported_control"] = "control" in sys.modules   # designs come from the parent (check_runs)
+    return row
 
 
 def test_pool_survives_a_crashing_and_a_hanging_run(tmp_path):
@@ -200,6 +207,7 @@ def test_pool_survives_a_crashing_and_a_hanging_run(tmp_path):
     assert [r["status"] for r in rows] == ["ok", "failed", "failed", "ok", "ok"]
     assert rows[1]["error_kind"] == "crash" and "also when run alone" in rows[1]["error"]
     assert rows[2]["error_kind"] == "timeout" and "worker was killed" in rows[2]["error"]
+    assert [r["worker_imported_control"] for r in rows if r["status"] == "ok"] == [False] * 3
 
 
 # --- results: parts, resume, same numbers on every backend ----------------------------------------------------------
@@ -249,3 +257,9 @@ def test_same_results_with_1_and_2_local_workers_and_a_dask_cluster(tmp_path, da
     assert (tmp_path / "w2" / "vs_axis_noise_variance.png").is_file()
     peak = max(two.table.column("worker_peak_rss_mb").to_pylist())
     assert 20 < peak < 400
+    # a worker that cannot see a base scenario is refused before anything is submitted
+    spec = sw.expand(sw.load_sweep(path))[0]
+    spec.base_ref = ("abs", str(tmp_path / "not_on_the_workers.toml"))
+    with sw.DaskExecutor(dask_cluster.scheduler_address) as executor:
+        with pytest.raises(sw.SweepError, match="does not find"):
+            list(executor.run([spec]))
