@@ -12,16 +12,15 @@ counter, t = start + k * step. After an fmi2Fatal (pythonfmu then drops the Pyth
 calling the instance: set/get raise RuntimeError, do_step returns 4, close() leaks it rather than crash the process.
 """
 import math
-from ctypes import byref
 import shutil
 import tempfile
 from pathlib import Path
 
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2OK, free)
+from fmpy.fmi2 import FMU2Slave, fmi2OK
 from fmpy.fmi1 import FMICallException
-from fmpy.logging import addLoggerProxy
+
+from pendubot import fmi_logging
 
 STATUS_NAMES = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 
@@ -44,29 +43,20 @@ class FmuHarness:
         self.variables = {v.name: v for v in self.description.modelVariables}
         self.messages = []
         self.fatal = False  # set on fmi2Fatal: pythonfmu has then dropped the instance, and calls on it can crash
+        self.instance_name = fmi_logging.register(instance_name or self.path.stem, self._log)
         self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzip_dir,
                              modelIdentifier=self.description.coSimulation.modelIdentifier,
-                             instanceName=instance_name or self.path.stem)
-        self.fmu.instantiate(loggingOn=True, callbacks=self._callbacks())
+                             instanceName=self.instance_name)
+        self.fmu.instantiate(loggingOn=True, callbacks=fmi_logging.callbacks())
         self.start_time = 0.0
         self.step_count = 0
         self.step_size = None
         self.last_status = fmi2OK
         self._freed = False
 
-    def _callbacks(self):
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(callbacks))  # formats the printf-style message in C before calling _log
-        self._callback_ref = callbacks  # keep alive as long as the instance
-        return callbacks
-
-    # called with (componentEnvironment, instanceName, status, category, message)
-    def _log(self, env, instance, status, category, message):
+    def _log(self, status, message):
         self.fatal = self.fatal or status == 4
-        self.messages.append((STATUS_NAMES.get(status, str(status)), message.decode(errors="replace")))
+        self.messages.append((STATUS_NAMES.get(status, str(status)), message))
 
     @property
     def time(self):
@@ -149,6 +139,7 @@ class FmuHarness:
             self.fmu.terminate()
         finally:
             self.fmu.freeInstance()
+            fmi_logging.release(self.instance_name)
             if self._own_dir:
                 shutil.rmtree(self.unzip_dir, ignore_errors=True)
 

@@ -17,14 +17,12 @@ manipulators change inputs or parameters at given times (see TimedEvents).
 import shutil
 import tempfile
 from collections import defaultdict
-from ctypes import byref
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import FMU2Slave
 
+from pendubot import fmi_logging
 from pendubot.scenario import ScenarioError
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
@@ -56,19 +54,14 @@ class Instance:
 
     def instantiate(self):
         self.unzip_dir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix=f"pendubot_{self.name}_"))
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(callbacks))
-        self._callbacks = callbacks
+        self.log_name = fmi_logging.register(self.name, self._log)
         self.slave = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzip_dir,
                                modelIdentifier=self.description.coSimulation.modelIdentifier,
-                               instanceName=self.name)
-        self.slave.instantiate(loggingOn=True, callbacks=callbacks)
+                               instanceName=self.log_name)
+        self.slave.instantiate(loggingOn=True, callbacks=fmi_logging.callbacks())
 
-    def _log(self, env, instance, status, category, message):
-        self.messages.append((STATUS.get(status, str(status)), message.decode(errors="replace")))
+    def _log(self, status, message):
+        self.messages.append((STATUS.get(status, str(status)), message))
 
     def variable(self, var_name, scenario=None, needle=None):
         try:
@@ -102,6 +95,8 @@ class Instance:
                 self.slave.freeInstance()
             except Exception:
                 pass
+        if self.slave is not None:
+            fmi_logging.release(self.log_name)
             self.slave = None
         if self.unzip_dir:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
