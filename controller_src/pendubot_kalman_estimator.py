@@ -8,7 +8,7 @@ import pendubot_kalman_defaults as defaults
 
 STATE = (("q1", "rad", "angle of link 1"), ("qd1", "rad/s", "angular velocity of link 1"),
          ("q2", "rad", "angle of link 2 relative to link 1"), ("qd2", "rad/s", "angular velocity of link 2"))
-VARIANCE_UNITS = ("rad2", "rad2/s2", "rad2", "rad2/s2")  # in the descriptions (pendubot.build knows no squared units)
+VARIANCE_UNITS = ("rad2", "rad2/s2", "rad2", "rad2/s2")
 
 
 def _matrix_names(prefix, rows, cols):
@@ -58,8 +58,8 @@ class KalmanEstimator(Fmi2Slave):
                      variability="fixed")
         for index, ((name, _, _), unit) in enumerate(zip(STATE, VARIANCE_UNITS)):
             self.real(f"var_{name}", 0.0, "output",
-                      f"variance of the error of the {name} estimate [{unit}]: diagonal of P(k|k) (form 0) or "
-                      f"P(k|k-1) (form 1)", getter=self._variance_getter(index))
+                      f"variance of the error of the {name} estimate: diagonal of P(k|k) (form 0) or "
+                      f"P(k|k-1) (form 1)", unit, getter=self._variance_getter(index))
         self._filter = None
         self._cache = (None, None)
         self._variance_cache = (None, None)

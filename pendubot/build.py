@@ -49,6 +49,8 @@ BASE_SOURCE = ROOT / "pendubot" / "fmi_base.py"
 UNITS = {
     "rad": (dict(rad=1), [("deg", 57.29577951308232)]),
     "rad/s": (dict(rad=1, s=-1), [("deg/s", 57.29577951308232)]),
+    "rad2": (dict(rad=2), [("deg2", 57.29577951308232 ** 2)]),
+    "rad2/s2": (dict(rad=2, s=-2), [("deg2/s2", 57.29577951308232 ** 2)]),
     "N.m": (dict(kg=1, m=2, s=-2), []),
     "J": (dict(kg=1, m=2, s=-2), []),
     "N.m/rad": (dict(kg=1, m=2, s=-2, rad=-1), []),
