@@ -1,4 +1,4 @@
-"""Command line: `pendubot run | paper | list | export-ssp | build | design` (see README.md)."""
+"""Command line: `pendubot run | paper | sweep | list | export-ssp | build | design` (see README.md)."""
 import argparse
 import sys
 from pathlib import Path
@@ -94,7 +94,7 @@ def cmd_export_ssp(args):
 
 def cmd_list(args):
     import tomllib
-    for path in sorted(SCENARIO_DIR.glob("*.toml")):
+    for path in sorted(SCENARIO_DIR.glob("*.toml")) + sorted(SCENARIO_DIR.glob("sweeps/*.toml")):
         data = tomllib.loads(path.read_text())
         print(f"{path.relative_to(ROOT)}: {data.get('title', '')}")
 
@@ -126,7 +126,11 @@ def main(argv=None):
     p.add_argument("-o", "--out", required=True, help="the .ssp file to write")
     p.add_argument("--set", action="append", metavar="INST.VAR=VALUE", help="override a parameter or start value")
     p.set_defaults(func=cmd_export_ssp)
-    p = sub.add_parser("list", help="list the shipped scenarios")
+    from pendubot import sweep as sweep_cmd
+    p = sub.add_parser("sweep", help="run a sweep file (grids, Monte Carlo) in parallel; one Parquet row per run")
+    sweep_cmd.add_arguments(p)
+    p.set_defaults(func=sweep_cmd.cmd_sweep)
+    p = sub.add_parser("list", help="list the shipped scenarios and sweeps")
     p.set_defaults(func=cmd_list)
     args = parser.parse_args(argv)
     if getattr(args, "plot", False) and not args.out:

@@ -14,6 +14,7 @@ right after initialization), so libcosim runs of our SSP exports match this mode
 Extension points in the style of libcosim: observers (on_start, on_step, on_end) see every communication point;
 manipulators change inputs or parameters at given times (see TimedEvents).
 """
+import atexit
 import shutil
 import tempfile
 from collections import defaultdict
@@ -53,7 +54,7 @@ class Instance:
         self.fatal = False
 
     def instantiate(self):
-        self.unzip_dir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix=f"pendubot_{self.name}_"))
+        self.unzip_dir = extracted(self.path)
         self.log_name = fmi_logging.register(self.name, self._log)
         self.slave = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzip_dir,
                                modelIdentifier=self.description.coSimulation.modelIdentifier,
@@ -98,9 +99,21 @@ class Instance:
         if self.slave is not None:
             fmi_logging.release(self.log_name)
             self.slave = None
-        if self.unzip_dir:
-            shutil.rmtree(self.unzip_dir, ignore_errors=True)
-            self.unzip_dir = None
+
+
+_EXTRACTED = {}  # (FMU path, size, mtime) -> folder, one per FMU file and process
+
+
+def extracted(path):
+    """The folder an FMU is extracted to, once per process: runs after the first reuse it (no unzip, and no new
+    resources folder on sys.path for pythonfmu FMUs, whose Python modules stay loaded anyway). Removed at exit."""
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in _EXTRACTED:
+        folder = tempfile.mkdtemp(prefix=f"pendubot_{path.stem}_")
+        _EXTRACTED[key] = extract(str(path), unzipdir=folder)
+        atexit.register(shutil.rmtree, folder, True)
+    return _EXTRACTED[key]
 
 
 class Master:

@@ -1473,7 +1473,8 @@ def add_arguments(parser):
 
 
 def cmd_sweep(args):
-    """`pendubot sweep`: returns the exit code (0 all ok, 1 some run failed, 2 bad input, 130 interrupted)."""
+    """`pendubot sweep`: returns the exit code: 0 every run is recorded (failed runs are results too), 1 runs are
+    left to do (--limit), 2 bad input, 130 interrupted (finished runs are kept: --resume)."""
     try:
         result = run_sweep(args.sweep, out_dir=args.out, workers=args.workers, dask=args.dask, resume=args.resume,
                            timeseries=args.timeseries or None, progress=True, plots=not args.no_plots,
@@ -1484,8 +1485,7 @@ def cmd_sweep(args):
         print(f"pendubot sweep: {exc}", file=sys.stderr)
         return 2
     report(result)
-    failed = sum(1 for s in result.table.column("status").to_pylist() if s != "ok")
-    return 0 if failed == 0 else 1
+    return 0 if result.complete else 1
 
 
 def report(result, stream=None):

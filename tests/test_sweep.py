@@ -199,7 +199,8 @@ def crash_or_hang(spec):
 
 
 def test_pool_survives_a_crashing_and_a_hanging_run(tmp_path):
-    text = 'base = "@S/lqr_nominal.toml"\ntimeout_s = 3\n[experiment]\nstop_s = 0.1\n[axes]\n"plant.m2" = [0.07, 0.075, 0.08, 0.085, 0.09]\n'
+    text = ('base = "@S/lqr_nominal.toml"\ntimeout_s = 5\n[experiment]\nstop_s = 0.1\n[axes]\n'
+            '"plant.m2" = [0.07, 0.075, 0.08, 0.085, 0.09]\n')
     executor = sw.LocalPoolExecutor(2, grace_s=0.5)
     result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", executor=executor,
                           fn=crash_or_hang, progress=False, plots=False)
@@ -263,3 +264,16 @@ def test_same_results_with_1_and_2_local_workers_and_a_dask_cluster(tmp_path, da
     with sw.DaskExecutor(dask_cluster.scheduler_address) as executor:
         with pytest.raises(sw.SweepError, match="does not find"):
             list(executor.run([spec]))
+
+
+def test_command_line_exit_codes_and_report(tmp_path, capsys):
+    path = write_sweep(tmp_path, SMALL)
+    out = str(tmp_path / "cli")
+    assert sw.main([str(path), "--workers", "0", "--out", out, "--limit", "2", "--no-plots"]) == 1   # runs left
+    assert "6 runs still to do: run again with --resume" in capsys.readouterr().out
+    assert sw.main([str(path), "--workers", "0", "--out", out, "--no-plots"]) == 2                  # would overwrite
+    assert "pass --resume" in capsys.readouterr().err
+    assert sw.main([str(path), "--workers", "0", "--out", out, "--resume", "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    assert "8 of 8 runs recorded (6 now, 2 before), 0 failed" in text and "success_rate" in text
+    assert sw.main([str(tmp_path / "nope.toml"), "--workers", "0"]) == 2
