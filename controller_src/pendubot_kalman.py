@@ -13,6 +13,7 @@ Output forms: "filter" gives x(k|k) (depends on y_k); "predictor" gives x(k|k-1)
 covariance(form) gives the error covariance of that estimate: P(k|k) or P(k|k-1).
 """
 import math
+from operator import mul
 
 C_SELECT = ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
 FORMS = ("filter", "predictor")
@@ -20,8 +21,8 @@ GAIN_MODES = ("steady", "time_varying")
 
 
 def matmul(a, b):
-    bt = list(zip(*b))
-    return [[sum(x * y for x, y in zip(row, col)) for col in bt] for row in a]
+    bt = tuple(zip(*b))
+    return [[sum(map(mul, row, col)) for col in bt] for row in a]
 
 
 def transpose(a):
@@ -94,9 +95,11 @@ class DiscreteKalmanFilter:
         """M_k for the current a-priori covariance (4x2)."""
         if self.gain_mode == "steady":
             return self.M_steady
-        PCt = matmul(self.P, transpose(self.C))
-        S = matadd(matmul(self.C, PCt), self.Rn)
-        return matmul(PCt, inverse_2x2(S))
+        if self._gain is None:  # computed once per P
+            PCt = matmul(self.P, transpose(self.C))
+            S = matadd(matmul(self.C, PCt), self.Rn)
+            self._gain = matmul(PCt, inverse_2x2(S))
+        return self._gain
 
     def innovation(self, y):
         return [y[0] - self.x[0], y[1] - self.x[2]]
@@ -109,10 +112,29 @@ class DiscreteKalmanFilter:
     def estimate(self, y, form):
         return self.a_posteriori(y) if form == "filter" else list(self.x)
 
-    def _posterior_covariance(self, M):
-        """P(k|k) = (I - M C) P(k|k-1) (I - M C)' + M Rn M' (Joseph form: the true error covariance for any gain)."""
-        I_MC = matadd(identity(4), [[-v for v in row] for row in matmul(M, self.C)])
-        return matadd(matmul(matmul(I_MC, self.P), transpose(I_MC)), matmul(matmul(M, self.Rn), transpose(M)))
+    @property
+    def P(self):
+        return self._P
+
+    @P.setter
+    def P(self, value):
+        self._P = value
+        self._gain = self._posterior = None  # both follow from P (and the model)
+
+    def set_model(self, Ad, Bd, Qn, Rn, M):
+        """Take up changed model matrices, noise covariances or steady gain (tunable during a run)."""
+        self.Ad, self.Bd, self.Qn, self.Rn, self.M_steady = Ad, Bd, Qn, Rn, M
+        self._gain = self._posterior = None
+
+    def _posterior_covariance(self):
+        """P(k|k) = (I - M C) P(k|k-1) (I - M C)' + M Rn M' (Joseph form: the true error covariance for any gain),
+        computed once per P."""
+        if self._posterior is None:
+            M = self.gain()
+            I_MC = matadd(identity(4), [[-v for v in row] for row in matmul(M, self.C)])
+            self._posterior = matadd(matmul(matmul(I_MC, self.P), transpose(I_MC)),
+                                     matmul(matmul(M, self.Rn), transpose(M)))
+        return self._posterior
 
     def covariance(self, form):
         """Error covariance of what estimate(y, form) returns, without advancing (4x4, a new list).
@@ -121,15 +143,12 @@ class DiscreteKalmanFilter:
         Neither depends on the measurement y_k: the covariance recursion is driven by Qn, Rn and the gains only.
         With the steady gain it is the covariance under the model (Qn, Rn), not a re-designed optimum.
         """
-        if form == "filter":
-            return self._posterior_covariance(self.gain())
-        return [list(r) for r in self.P]
+        return [list(r) for r in (self._posterior_covariance() if form == "filter" else self.P)]
 
     def step(self, y, u):
         """Use y_k and u_k, advance to x(k+1|k), P(k+1|k)."""
-        M = self.gain()
         x_post = self.a_posteriori(y)
-        P_post = self._posterior_covariance(M)
+        P_post = self._posterior_covariance()
         self.x = [sum(a * x for a, x in zip(row, x_post)) + b[0] * u for row, b in zip(self.Ad, self.Bd)]
         self.P = matadd(matmul(matmul(self.Ad, P_post), transpose(self.Ad)), self.Qn)
 

@@ -129,7 +129,7 @@ class KalmanEstimator(Fmi2Slave):
 
     def apply_parameters(self):
         f = self._filter
-        f.Ad, f.Bd, f.Qn, f.Rn, f.M_steady = (self._matrix(k) for k in ("Ad", "Bd", "Qn", "Rn", "M"))
+        f.set_model(*(self._matrix(k) for k in ("Ad", "Bd", "Qn", "Rn", "M")))
         self._cache = self._variance_cache = (None, None)
 
     def input_problems(self):

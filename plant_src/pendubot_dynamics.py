@@ -68,15 +68,23 @@ def gravity_vector(p, q1, q2):
 
 
 def accelerations(p, s, tau):
-    """Joint accelerations (qdd1, qdd2) at state s = (q1, q2, qd1, qd2) under torque tau on joint 1."""
+    """Joint accelerations (qdd1, qdd2) at state s = (q1, q2, qd1, qd2) under torque tau on joint 1.
+
+    M, C and G written out (the hot path of every integration step); equal to mass_matrix, coriolis_matrix and
+    gravity_vector above: r = [tau, 0] - C qd - G - friction, qdd = M^-1 r.
+    """
     q1, q2, qd1, qd2 = s
-    (m11, m12), (m21, m22) = mass_matrix(p, q2)
-    (c11, c12), (c21, c22) = coriolis_matrix(p, q2, qd1, qd2)
-    g1, g2 = gravity_vector(p, q1, q2)
-    r1 = tau - (c11 * qd1 + c12 * qd2) - g1 - p.b1 * qd1
-    r2 = -(c21 * qd1 + c22 * qd2) - g2 - p.b2 * qd2
-    det = m11 * m22 - m12 * m21
-    return ((m22 * r1 - m12 * r2) / det, (m11 * r2 - m21 * r1) / det)
+    c2 = math.cos(q2)
+    m12 = p.beta2 + p.beta3 * c2
+    m11 = p.beta1 + p.beta2 + 2.0 * p.beta3 * c2
+    m22 = p.beta2
+    h = p.beta3 * math.sin(q2)
+    g2 = p.beta5 * p.g * math.cos(q1 + q2)
+    g1 = p.beta4 * p.g * math.cos(q1) + g2
+    r1 = tau + h * qd2 * qd1 + h * (qd1 + qd2) * qd2 - g1 - p.b1 * qd1
+    r2 = -h * qd1 * qd1 - g2 - p.b2 * qd2
+    det = m11 * m22 - m12 * m12
+    return ((m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det)
 
 
 def rhs(p, s, tau):
@@ -95,12 +103,21 @@ def total_energy(p, s):
 
 
 def rk4_step(p, s, tau, dt):
-    """One classical Runge-Kutta step of length dt with tau held constant."""
-    k1 = rhs(p, s, tau)
-    k2 = rhs(p, tuple(si + 0.5 * dt * ki for si, ki in zip(s, k1)), tau)
-    k3 = rhs(p, tuple(si + 0.5 * dt * ki for si, ki in zip(s, k2)), tau)
-    k4 = rhs(p, tuple(si + dt * ki for si, ki in zip(s, k3)), tau)
-    return tuple(si + dt / 6.0 * (a + 2.0 * b + 2.0 * c + d) for si, a, b, c, d in zip(s, k1, k2, k3, k4))
+    """One classical Runge-Kutta step of length dt with tau held constant (stages written out)."""
+    q1, q2, w1, w2 = s
+    half = 0.5 * dt
+    a1, b1 = accelerations(p, s, tau)
+    k2 = (q1 + half * w1, q2 + half * w2, w1 + half * a1, w2 + half * b1)
+    a2, b2 = accelerations(p, k2, tau)
+    k3 = (q1 + half * k2[2], q2 + half * k2[3], w1 + half * a2, w2 + half * b2)
+    a3, b3 = accelerations(p, k3, tau)
+    k4 = (q1 + dt * k3[2], q2 + dt * k3[3], w1 + dt * a3, w2 + dt * b3)
+    a4, b4 = accelerations(p, k4, tau)
+    c = dt / 6.0
+    return (q1 + c * (w1 + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            q2 + c * (w2 + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            w1 + c * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+            w2 + c * (b1 + 2.0 * b2 + 2.0 * b3 + b4))
 
 
 def integrate(p, s, tau, step_s, substeps):
