@@ -88,14 +88,19 @@ class Scenario:
 def load_scenario(path, overrides=None):
     """Parse and check a scenario file. overrides: {"inst.var": value} applied over [components.*.values]."""
     path = Path(path)
+    data, text = read_toml(path, ScenarioError, "`pendubot list` shows the shipped scenarios")
+    return scenario_from_dict(data, path, text, overrides)
+
+
+def read_toml(path, error, hint):
+    """(data, text) of a TOML file; a missing file or a syntax error raises `error` naming the file."""
     if not path.is_file():
-        raise ScenarioError(f"scenario file {path} not found; `pendubot list` shows the shipped scenarios")
+        raise error(f"file {path} not found; {hint}")
     text = path.read_text()
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-    return scenario_from_dict(data, path, text, overrides)
+        raise error(f"{path}: not valid TOML ({exc})") from None
 
 
 def scenario_from_dict(data, path, text="", overrides=None):

@@ -80,7 +80,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pendubot import ROOT
-from pendubot.scenario import DESIGN_KEYS, ScenarioError, load_scenario, scenario_from_dict
+from pendubot.scenario import DESIGN_KEYS, ScenarioError, load_scenario, read_toml, scenario_from_dict
 
 SWEEP_KEYS = {"title", "description", "base", "seed", "timeout_s", "timeseries", "combine", "experiment", "axes",
               "monte_carlo", "report"}
@@ -181,13 +181,7 @@ class Sweep:
 def load_sweep(path):
     """Parse and check a sweep file (and load its base scenarios). Raises SweepError naming the file and key."""
     path = Path(path)
-    if not path.is_file():
-        raise SweepError(f"sweep file {path} not found; the shipped sweeps are in scenarios/sweeps/")
-    text = path.read_text()
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML ({exc})") from None
+    data, text = read_toml(path, SweepError, "the shipped sweeps are in scenarios/sweeps/")
     sweep = Sweep(path=path.resolve(), text=text, title=str(data.get("title", path.stem)), bases=[])
     unknown = set(data) - SWEEP_KEYS
     if unknown:

@@ -206,9 +206,7 @@ def plot_vs_axis(rows, meta, spec):
             panel.set_xticklabels(order, rotation=20)
         panel.grid(True, which="both", alpha=0.3)
         panel.legend(fontsize=8)
-    fig.suptitle(spec.get("title") or meta["title"], fontsize=10)
-    fig.tight_layout()
-    return fig
+    return _finish(fig, spec, meta)
 
 
 def plot_region(rows, meta, spec):
@@ -231,14 +229,8 @@ def plot_region(rows, meta, spec):
             interval = attraction_interval(mine, column)
             extra = f"; all succeed in [{interval[0]:.3g}, {interval[1]:.3g}]" if interval else ""
             panel.plot(xs, rate, marker=MARKERS[k % len(MARKERS)], label=f"{labels[base]}{extra}")
-        panel.set_xlabel(name)
-        panel.set_ylabel("success rate")
-        panel.set_ylim(-0.03, 1.03)
-        panel.grid(True, alpha=0.3)
-        panel.legend(fontsize=8)
-    fig.suptitle(spec.get("title") or meta["title"], fontsize=10)
-    fig.tight_layout()
-    return fig
+        _success_panel(panel, name, "success rate")
+    return _finish(fig, spec, meta)
 
 
 def _success_map(rows, meta, names, spec, labels):
@@ -341,12 +333,20 @@ def plot_mismatch(rows, meta, spec):
         err = _error_bars(rate, lo_hi)
         panel.errorbar(100 * np.array(centres) + 0.3 * (k - len(groups) / 2), rate, yerr=err, capsize=3,
                        marker=MARKERS[k % len(MARKERS)], label=text)
-    panel.set_xlabel(f"largest relative deviation of {', '.join(parameters)} from nominal [percent] "
-                     f"(bins of {100 * width:g})")
-    panel.set_ylabel("success rate (95 percent interval)")
+    _success_panel(panel, f"largest relative deviation of {', '.join(parameters)} from nominal [percent] "
+                          f"(bins of {100 * width:g})", "success rate (95 percent interval)")
+    return _finish(fig, spec, meta)
+
+
+def _success_panel(panel, xlabel, ylabel):
+    panel.set_xlabel(xlabel)
+    panel.set_ylabel(ylabel)
     panel.set_ylim(-0.03, 1.03)
     panel.grid(True, alpha=0.3)
     panel.legend(fontsize=8)
+
+
+def _finish(fig, spec, meta):
     fig.suptitle(spec.get("title") or meta["title"], fontsize=10)
     fig.tight_layout()
     return fig
