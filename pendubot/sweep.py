@@ -55,7 +55,8 @@ design.*, status ("ok" | "failed"), success (ok and stayed balanced), error_kind
 crash | exception), error, metric.*, steps, wall_s, cpu_s, worker, worker_peak_rss_mb, warnings, finished_at.
 Every column except wall_s, cpu_s, worker, worker_peak_rss_mb and finished_at is the same for any worker count or
 backend. A failed run (an FMU error, a diverged state, a timeout, a crashed worker, any Python exception) is recorded
-with its error and never stops the others. --resume skips every run_id already in parts/.
+with its error and never stops the others. --resume skips every run_id already in parts/, except runs whose
+worker died (error_kind "crash"), which it tries again.
 
 Execution: the submitting process checks everything and computes each distinct design once (python-control);
 workers (a local process pool, or Dask distributed) only load the scenario, set the values and run the master.
@@ -1155,10 +1156,15 @@ class PartWriter:
     def flush(self):
         if not self.buffer:
             return
-        name = f"part-{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}-{uuid.uuid4().hex[:8]}.parquet"
+        name = f"{_part_prefix()}-{os.getpid()}-{uuid.uuid4().hex[:8]}.parquet"
         _write_parquet_atomic(rows_to_table(self.buffer), self.dir / name)
         self.written += len(self.buffer)
         self.buffer, self.last = [], time.perf_counter()
+
+
+def _part_prefix():
+    """Part files sort by the time they were written (read_rows lets a later row of a run_id win)."""
+    return f"part-{time.time_ns():020d}"
 
 
 def _write_parquet_atomic(table, path):
@@ -1198,7 +1204,8 @@ def consolidate(out_dir, sweep, specs):
     _write_parquet_atomic(table, out / "results.parquet")
     parts = sorted((out / "parts").glob("*.parquet"))
     if len(parts) > 1:   # keep every row (also of runs no longer in the sweep), in one file
-        compact = out / "parts" / f"part-compacted-{uuid.uuid4().hex[:8]}.parquet"
+        # named like PartWriter's files, so that parts written later (a resumed retry) sort after it
+        compact = out / "parts" / f"{_part_prefix()}-compacted-{uuid.uuid4().hex[:8]}.parquet"
         _write_parquet_atomic(rows_to_table(list(rows.values())), compact)
         for part in parts:
             part.unlink(missing_ok=True)
@@ -1372,7 +1379,8 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
             raise SweepError(f"{out}/parts already holds {len(done)} finished run(s) of an earlier sweep; pass "
                              f"--resume to continue it, or choose another --out (or delete {out})")
         current = {s.run_id for s in specs}
-        todo = [s for s in specs if s.run_id not in done]
+        # a run whose worker died (error_kind "crash") is tried again on --resume; every other row is final
+        todo = [s for s in specs if s.run_id not in done or done[s.run_id].get("error_kind") == "crash"]
         skipped = len(specs) - len(todo)
         if limit is not None:
             todo = todo[:max(0, int(limit))]

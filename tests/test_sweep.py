@@ -210,6 +210,14 @@ def test_pool_survives_a_crashing_and_a_hanging_run(tmp_path):
     assert rows[2]["error_kind"] == "timeout" and "worker was killed" in rows[2]["error"]
     assert [r["worker_imported_control"] for r in rows if r["status"] == "ok"] == [False] * 3
 
+    # --resume tries the run whose worker died again (here it succeeds); the other rows stay as they were
+    again = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", workers=0, resume=True,
+                         progress=False, plots=False)
+    assert (again.runs_skipped, again.runs_done_now) == (4, 1)
+    after = again.table.to_pylist()
+    assert after[1]["status"] == "ok" and after[1]["run_id"] == rows[1]["run_id"]
+    assert [r["status"] for r in after] == ["ok", "ok", "failed", "ok", "ok"]
+
 
 # --- results: parts, resume, same numbers on every backend ----------------------------------------------------------
 def test_interrupted_sweep_resumes_without_redoing_finished_runs(tmp_path):
