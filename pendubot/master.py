@@ -365,10 +365,6 @@ class Master:
             value = m.transform(self, inst, var, value)
         return value
 
-    def read(self, inst_name, var_name):
-        inst = self.instances[inst_name]
-        return self.get_value(inst, inst.vars[var_name])
-
 
 _KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
 _GETTERS = {"Real": lambda s: s.getReal, "Integer": lambda s: s.getInteger, "Boolean": lambda s: s.getBoolean,
