@@ -25,6 +25,7 @@ from pathlib import Path
 from pythonfmu import FmuBuilder
 
 from pendubot import FMU_DIR, ROOT
+from pendubot.atomic import replacing
 from pendubot.native_proxy import wrap_binaries
 
 
@@ -136,15 +137,12 @@ def _rewrite_archive(raw, target, slave):
 
 def write_reproducible_zip(target, members):
     """Sorted members, fixed timestamps and modes, written beside target and renamed into place."""
-    target = Path(target)
-    tmp = target.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+    with replacing(target) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
         for name in sorted(members):
             info = zipfile.ZipInfo(name, ZIP_DATE)
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             zout.writestr(info, members[name])
-    tmp.replace(target)
 
 
 def set_content_guid(root, members):

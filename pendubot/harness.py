@@ -13,7 +13,6 @@ calling the instance: set/get raise RuntimeError, do_step returns 4, close() lea
 """
 import math
 import shutil
-import tempfile
 from pathlib import Path
 
 from fmpy import extract, read_model_description

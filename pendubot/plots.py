@@ -1,6 +1,5 @@
 """Figures (matplotlib, PNG) for a run and the paper's comparison (its Figures 4 to 9)."""
 import math
-import os
 from pathlib import Path
 
 import matplotlib
@@ -8,6 +7,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from pendubot.atomic import replacing  # noqa: E402
 from pendubot.runner import MEASURED_CHANNELS, STATE_NAMES  # noqa: E402
 
 LABELS = {"q1": "q1 - pi/2 [rad]", "q2": "q2 [rad]", "qd1": "qd1 [rad/s]", "qd2": "qd2 [rad/s]"}
@@ -15,16 +15,14 @@ OFFSET = {"q1": math.pi / 2, "q2": 0.0, "qd1": 0.0, "qd2": 0.0}
 
 
 def _save(fig, path):
-    """Save atomically: render to a temporary file beside path, then rename."""
+    """Save atomically (a crash mid-write leaves the previous figure)."""
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     fig.tight_layout()
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        with replacing(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -5,7 +5,6 @@
 """
 import json
 import math
-import os
 import sys
 import time as _time
 from dataclasses import dataclass, field
@@ -13,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pendubot.atomic import replacing
 from pendubot.master import Master, SimulationError, TimedEvents
-from pendubot.scenario import Scenario, ScenarioError, load_scenario
+from pendubot.scenario import Scenario, load_scenario
 
 STATE_NAMES = ("q1", "q2", "qd1", "qd2")
 MEASURED_CHANNELS = {"q1": "y1", "q2": "y2", "qd1": "y3", "qd2": "y4"}  # NoiseSource channel per state
@@ -190,7 +190,8 @@ def write_csv(path, time, signals):
     """fmpy-compatible CSV: quoted header names, time first, full precision."""
     names = list(signals)
     data = np.column_stack([time] + [signals[n] for n in names]) if len(time) else np.zeros((0, len(names) + 1))
-    _atomic_write(path, lambda f: _csv_rows(f, names, data))
+    with replacing(path) as tmp, open(tmp, "w") as f:
+        _csv_rows(f, names, data)
 
 
 def _csv_rows(f, names, data):
@@ -199,20 +200,10 @@ def _csv_rows(f, names, data):
         f.write(",".join(repr(float(v)) for v in row) + "\n")
 
 
-def _atomic_write(path, write):
-    """Write to a temporary file beside path, then rename: a crash mid-write leaves the previous file."""
-    tmp = Path(f"{path}.tmp")
-    try:
-        with open(tmp, "w") as f:
-            write(f)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def write_json(path, obj):
     text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
-    _atomic_write(path, lambda f: f.write(text))
+    with replacing(path) as tmp:
+        tmp.write_text(text)
 
 
 def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=False, mode=None, warn=print,

@@ -27,7 +27,6 @@ import copy
 import difflib
 import json
 import math
-import os
 import shutil
 import tempfile
 import zipfile
@@ -35,6 +34,7 @@ from pathlib import Path, PurePosixPath
 
 from lxml import etree
 
+from pendubot.atomic import replacing
 from pendubot.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -124,16 +124,12 @@ def export_ssp(scenario_path, out_file, overrides=None, warn=print):
 
     out = Path(out_file)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    try:
+    with replacing(out) as tmp:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr(SSD_NAME, etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True))
             for fmu, arcname in resources.items():
                 zf.write(fmu, arcname)
         validate_ssp(tmp)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
     return out
 
 

@@ -81,6 +81,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pendubot import ROOT
+from pendubot.atomic import replacing
 from pendubot.scenario import DESIGN_KEYS, ScenarioError, load_scenario, read_toml, scenario_from_dict
 
 SWEEP_KEYS = {"title", "description", "base", "seed", "timeout_s", "timeseries", "combine", "experiment", "axes",
@@ -1169,12 +1170,8 @@ def _part_prefix():
 
 def _write_parquet_atomic(table, path):
     import pyarrow.parquet as pq
-    tmp = Path(f"{path}.tmp")
-    try:
+    with replacing(path) as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def write_timeseries(out_dir, run_id, series):
@@ -1320,16 +1317,13 @@ def _fmt(v):
 def write_summary(out_dir, summary):
     import csv
     out = Path(out_dir)
-    tmp = out / "summary.csv.tmp"
-    with open(tmp, "w", newline="") as f:
+    with replacing(out / "summary.csv") as tmp, open(tmp, "w", newline="") as f:
         if summary:
             writer = csv.DictWriter(f, fieldnames=list(summary[0]))
             writer.writeheader()
             writer.writerows(summary)
-    os.replace(tmp, out / "summary.csv")
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    os.replace(tmp, out / "summary.json")
+    with replacing(out / "summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return [out / "summary.csv", out / "summary.json"]
 
 
@@ -1432,9 +1426,8 @@ def _write_manifest(out, sweep, specs):
     manifest = {"sweep_file": str(sweep.path), "sweep_sha256": hashlib.sha256(sweep.text.encode()).hexdigest(),
                 "bases": {name: str(path) for name, (_, path) in zip(sweep.base_names, sweep.bases)},
                 "runs": len(specs), "meta": sweep.meta(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    tmp = out / "sweep.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
-    os.replace(tmp, out / "sweep.json")
+    with replacing(out / "sweep.json") as tmp:
+        tmp.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
 
 
 def _lock(out):

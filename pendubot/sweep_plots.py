@@ -13,10 +13,11 @@ Without [[report.plots]], one vs_axis figure per axis. `make_plots(table, meta, 
 """
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
+
+from pendubot.atomic import replacing
 
 MARKERS = "os^vD<>"
 METRIC_LABELS = {"rms_u": "RMS torque [N.m]", "integral_u2": "integral of u^2 [N^2.m^2.s]",
@@ -64,12 +65,10 @@ def make_plots(table, meta, out_dir, warn=print):
 
 
 def _save(fig, path):
-    tmp = Path(f"{path}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight")
-        os.replace(tmp, path)
+        with replacing(path) as tmp:
+            fig.savefig(tmp, dpi=120, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
     finally:
-        tmp.unlink(missing_ok=True)
         _pyplot().close(fig)
 
 
