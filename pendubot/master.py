@@ -222,11 +222,14 @@ class Master:
 
     # --- FMI calls with errors that say who, what, when --------------------------------------------------------
     def call(self, inst, what, fn, *args):
+        """fn(*args); an FMI error becomes a SimulationError naming the FMU, `what` (a text, or a function
+        giving it: only built on failure, off the hot path), the time and the FMU's log."""
         try:
             return fn(*args)
         except FMICallException as exc:
             if exc.status == 4:  # fmi2Fatal: no further call on this FMU, not even freeInstance
                 inst.fatal = True
+            what = what() if callable(what) else what
             raise SimulationError(f"FMU {inst.name} ({inst.path.name}): {what} at t = {self.time:.6g} s returned "
                                   f"{STATUS.get(exc.status, exc.status)}: {inst.log_text()}") from None
 
@@ -312,7 +315,7 @@ class Master:
     def get_values(self, inst, variables):
         out = [None] * len(variables)
         for kind, idx in _by_type(variables):
-            got = self.call(inst, f"get {', '.join(variables[i].name for i in idx)}", _GETTERS[kind](inst.slave),
+            got = self.call(inst, _label("get", variables, idx), _GETTERS[kind](inst.slave),
                             [variables[i].valueReference for i in idx])
             for i, value in zip(idx, got):
                 out[i] = value
@@ -321,7 +324,7 @@ class Master:
     def set_values(self, inst, variables, values):
         for kind, idx in _by_type(variables):
             cast = _CASTS[kind]
-            self.call(inst, f"set {', '.join(variables[i].name for i in idx)}", _SETTERS[kind](inst.slave),
+            self.call(inst, _label("set", variables, idx), _SETTERS[kind](inst.slave),
                       [variables[i].valueReference for i in idx], [cast(values[i]) for i in idx])
 
     def _read_outputs(self, inst):
@@ -372,6 +375,10 @@ _GETTERS = {"Real": lambda s: s.getReal, "Integer": lambda s: s.getInteger, "Boo
 _SETTERS = {"Real": lambda s: s.setReal, "Integer": lambda s: s.setInteger, "Boolean": lambda s: s.setBoolean,
             "String": lambda s: s.setString}
 _CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+
+def _label(verb, variables, idx):
+    return lambda: f"{verb} {', '.join(variables[i].name for i in idx)}"
 
 
 def _by_type(variables):
