@@ -19,7 +19,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2OK
 from fmpy.fmi1 import FMICallException
 
-from pendubot import fmi_logging
+from pendubot import fmi_logging, fmi_values
 
 STATUS_NAMES = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 
@@ -83,25 +83,12 @@ class FmuHarness:
     def set(self, **values):
         self._check_alive()
         for name, value in values.items():
-            v = self.variable(name)
-            if v.type == "Real":
-                self.fmu.setReal([v.valueReference], [float(value)])
-            elif v.type in ("Integer", "Enumeration"):
-                self.fmu.setInteger([v.valueReference], [int(value)])
-            elif v.type == "Boolean":
-                self.fmu.setBoolean([v.valueReference], [bool(value)])
-            else:
-                self.fmu.setString([v.valueReference], [str(value)])
+            fmi_values.set_values(self.fmu, [self.variable(name)], [value])
 
     def get(self, *names):
         """One value for one name, a list for several."""
         self._check_alive()
-        values = []
-        for name in names:
-            v = self.variable(name)
-            getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Enumeration": self.fmu.getInteger,
-                      "Boolean": self.fmu.getBoolean, "String": self.fmu.getString}[v.type]
-            values.append(getter([v.valueReference])[0])
+        values = [fmi_values.get_values(self.fmu, [self.variable(name)])[0] for name in names]
         return values[0] if len(values) == 1 else values
 
     def step(self, step_size):

@@ -23,7 +23,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from pendubot import fmi_logging
+from pendubot import fmi_logging, fmi_values
 from pendubot.scenario import ScenarioError
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
@@ -313,19 +313,10 @@ class Master:
         self.values = {}  # (instance, output) -> value at the current communication point
 
     def get_values(self, inst, variables):
-        out = [None] * len(variables)
-        for kind, idx in _by_type(variables):
-            got = self.call(inst, _label("get", variables, idx), _GETTERS[kind](inst.slave),
-                            [variables[i].valueReference for i in idx])
-            for i, value in zip(idx, got):
-                out[i] = value
-        return out
+        return self.call(inst, _label("get", variables), fmi_values.get_values, inst.slave, variables)
 
     def set_values(self, inst, variables, values):
-        for kind, idx in _by_type(variables):
-            cast = _CASTS[kind]
-            self.call(inst, _label("set", variables, idx), _SETTERS[kind](inst.slave),
-                      [variables[i].valueReference for i in idx], [cast(values[i]) for i in idx])
+        self.call(inst, _label("set", variables), fmi_values.set_values, inst.slave, variables, values)
 
     def _read_outputs(self, inst):
         variables = self.reads[inst.name]
@@ -369,24 +360,8 @@ class Master:
         return value
 
 
-_KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
-_GETTERS = {"Real": lambda s: s.getReal, "Integer": lambda s: s.getInteger, "Boolean": lambda s: s.getBoolean,
-            "String": lambda s: s.getString}
-_SETTERS = {"Real": lambda s: s.setReal, "Integer": lambda s: s.setInteger, "Boolean": lambda s: s.setBoolean,
-            "String": lambda s: s.setString}
-_CASTS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
-
-
-def _label(verb, variables, idx):
-    return lambda: f"{verb} {', '.join(variables[i].name for i in idx)}"
-
-
-def _by_type(variables):
-    """[(kind, indices)] grouping variables by FMI base type, Real first (usually the only one)."""
-    groups = {}
-    for i, v in enumerate(variables):
-        groups.setdefault(_KIND[v.type], []).append(i)
-    return groups.items()
+def _label(verb, variables):
+    return lambda: f"{verb} {', '.join(v.name for v in variables)}"
 
 
 class TimedEvents:
