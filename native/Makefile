@@ -3,6 +3,7 @@
 #   make -C native                 # rebuild the committed linux64/pendubot_fmi2_proxy.so and its BUILD-INFO.txt
 #   make -C native OUT=/tmp/x      # build elsewhere (tests do this), plus the small C test host
 #   make -C native host OUT=/tmp/x # only the C test host (fmi2_host)
+#   make -C native fuzz OUT=/tmp/x # only the C fuzz host (fmi2_fuzz)
 #
 # The flags make the output depend only on the source and the compiler/linker version: no debug info, no
 # build-id, stripped, no paths compiled in. The same gcc/binutils give the same bytes (BUILD-INFO.txt records
@@ -12,33 +13,42 @@ CC := gcc
 endif
 OUT ?= linux64
 PROXY := $(OUT)/pendubot_fmi2_proxy.so
+# the proxy's sources, in the order they are hashed into BUILD-INFO.txt (pendubot.native_proxy.PROXY_SOURCES)
+PROXY_SOURCES := proxy.h proxy_python.c proxy_uri.c pendubot_fmi2_proxy.c
 HOST := $(OUT)/fmi2_host
+FUZZ := $(OUT)/fmi2_fuzz
 
 CFLAGS := -std=gnu11 -O2 -fPIC -fvisibility=hidden -fno-stack-protector -U_FORTIFY_SOURCE \
           -Wall -Wextra -Werror
-# libdl/libpthread by soname: glibc < 2.34 keeps dlopen/pthread_once there (see GLIBC_COMPAT in the source)
+# libdl/libpthread by soname: glibc < 2.34 keeps dlopen/pthread_once there (see GLIBC_COMPAT in proxy.h)
 LDFLAGS := -shared -Wl,-s -Wl,--build-id=none -Wl,-z,defs -Wl,--hash-style=gnu \
            -Wl,--no-as-needed -l:libdl.so.2 -l:libpthread.so.0
 
-.PHONY: all host clean
+.PHONY: all host fuzz clean
 all: $(PROXY) $(OUT)/BUILD-INFO.txt
 
-$(PROXY): pendubot_fmi2_proxy.c Makefile
+$(PROXY): $(PROXY_SOURCES) Makefile
 	@mkdir -p $(OUT)
-	$(CC) $(CFLAGS) -o $@ $< $(LDFLAGS)
+	$(CC) $(CFLAGS) -o $@ $(filter %.c,$(PROXY_SOURCES)) $(LDFLAGS)
 
 $(OUT)/BUILD-INFO.txt: $(PROXY)
-	@{ echo "source-sha256: $$(sha256sum pendubot_fmi2_proxy.c | cut -d' ' -f1)"; \
+	@{ echo "source-sha256: $$(cat $(PROXY_SOURCES) | sha256sum | cut -d' ' -f1)"; \
 	   echo "binary-sha256: $$(sha256sum $(PROXY) | cut -d' ' -f1)"; \
 	   echo "compiler: $$($(CC) --version | head -n1 | sed 's/^[^ ]* //')"; \
 	   echo "linker: $$(ld --version | head -n1)"; } > $@
 
 host: $(HOST)
 all: $(if $(filter linux64,$(OUT)),,$(HOST))
+fuzz: $(FUZZ)
+all: $(if $(filter linux64,$(OUT)),,$(FUZZ))
 
 $(HOST): fmi2_host.c
 	@mkdir -p $(OUT)
 	$(CC) -std=gnu11 -O2 -Wall -Wextra -Werror -o $@ $< -ldl -lpthread
 
+$(FUZZ): fmi2_fuzz.c
+	@mkdir -p $(OUT)
+	$(CC) -std=gnu11 -O2 -Wall -Wextra -Werror -o $@ $< -ldl -lpthread
+
 clean:
-	rm -f $(HOST)
+	rm -f $(HOST) $(FUZZ)

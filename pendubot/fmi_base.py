@@ -4,19 +4,21 @@ Runtime code: standard library and the pythonfmu copy inside the FMU only.
 
 pythonfmu 0.7 turns any escaping Python exception into fmi2Fatal and drops the Python instance, after which a
 host call can crash the process. So every method the FMI wrapper calls is guarded here: problems are logged
-through the FMI logger and reported as a failed doStep (fmi2Discard, the only non-fatal error status pythonfmu
-can return). Invalid parameters or inputs are reported at exitInitializationMode (logged) and on every doStep.
+through the FMI logger with status Error (Warning for a step that cannot be completed) and have no effect.
+The FMUs' C guard (native/pendubot_fmi2_proxy.c) turns a call during which an error was logged into fmi2Error,
+so a host sees every problem in the status; pythonfmu's own binary (win64) can only report a failed doStep
+(fmi2Discard) and returns fmi2OK elsewhere.
+
+What is refused here, logged and left unchanged: a value reference that is unknown or of another type, a fixed
+parameter set after exitInitializationMode, setupExperiment after enterInitializationMode, a call in the wrong
+phase, an FMU state that is not one this FMU saved (checked before anything is changed and refused as a whole).
+Invalid parameters or inputs are reported at exitInitializationMode and on every doStep until corrected.
 Subclasses declare variables with `real`/`integer` (description, unit, dependencies) and implement
 `parameter_problems`, `initialize_state`, `input_problems`, `advance`, `internal_state`/`restore_internal_state`.
-
-The other calls can only return fmi2OK (any exception is fmi2Fatal), so a wrong call there is logged as an error and
-has no effect: a value reference that is unknown or of another type, a fixed parameter set after
-exitInitializationMode, setupExperiment after enterInitializationMode, a call in the wrong phase, and an FMU state
-that is not one this FMU saved (garbage bytes to deserialize, a tampered or foreign state) - such a state is
-checked before anything is changed and refused as a whole.
 """
 import json
 import math
+import sys
 
 from pythonfmu import Fmi2Slave as _PythonFmuSlave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
@@ -64,6 +66,7 @@ class GuardedSlave(_PythonFmuSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        _drop_repeated_path(kwargs.get("resources"))
         self.units = {}          # variable name -> unit (read by the build to complete modelDescription.xml)
         self.dependencies = {}   # output name -> input names it depends on directly
         self._phase = "instantiated"
@@ -233,6 +236,9 @@ class GuardedSlave(_PythonFmuSlave):
     def do_step(self, current_time, step_size):
         try:
             return self._guarded_step(current_time, step_size)
+        except ArithmeticError as exc:  # the step cannot be completed (the state would become non-finite): discard
+            self.warning(f"doStep at t = {current_time} discarded: {exc}")
+            return False
         except Exception as exc:
             self.error(f"doStep at t = {current_time} failed: {exc!r}")
             return False
@@ -381,6 +387,13 @@ class GuardedSlave(_PythonFmuSlave):
         """Take the internal part of a saved state; raise ValueError if it is malformed (nothing is then kept)."""
         if state is not None:
             raise ValueError(f"internal state {state!r:.40}, but this model keeps none")
+
+
+def _drop_repeated_path(folder):
+    """pythonfmu puts the resources folder in front of sys.path on every instantiation and never takes it out; keep
+    one entry per folder, so that a host that instantiates again and again does not grow sys.path."""
+    if folder and sys.path.count(folder) > 1:
+        sys.path[:] = [p for i, p in enumerate(sys.path) if p != folder or i == sys.path.index(folder)]
 
 
 def nonfinite_inputs(slave, names):

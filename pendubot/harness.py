@@ -1,15 +1,16 @@
 """A small harness for FMU-level unit tests: load an FMU by path, set by name, step, read by name.
 
     with FmuHarness("fmus/LqrGain.fmu") as fmu:
-        fmu.initialize(K1=-60.0)              # parameters and start values by name
+        fmu.initialize(K1=-60.0)              # parameters and start values by name; returns the FMI status
         fmu.set(q1=1.58)
         tau = fmu.get("tau")
         ok = fmu.step(0.01)                    # True when the FMU accepted the step
         print(fmu.messages)                    # (status, text) pairs from the FMU's logger
 
 Works with any FMI 2.0 co-simulation FMU (fmpy's FMU2Slave underneath). Time comes from an integer step
-counter, t = start + k * step. After an fmi2Fatal (pythonfmu then drops the Python instance) the harness stops
-calling the instance: set/get raise RuntimeError, do_step returns 4, close() leaks it rather than crash the process.
+counter, t = start + k * step. A refused call is a status, not an exception: initialize, set, do_step and
+terminate return the FMI status code (0 OK ... 3 Error) and the FMU's messages say why. After an fmi2Fatal the
+harness stops calling the instance: set/get raise RuntimeError, do_step returns 4, close() leaks it.
 """
 import math
 import shutil
@@ -51,6 +52,8 @@ class FmuHarness:
         self.step_count = 0
         self.step_size = None
         self.last_status = fmi2OK
+        self._initialized = False  # exitInitializationMode was called (so terminate is due before free)
+        self._terminated = False
         self._freed = False
 
     def _log(self, status, message):
@@ -61,13 +64,28 @@ class FmuHarness:
     def time(self):
         return self.start_time + self.step_count * (self.step_size or 0.0)
 
+    def _call(self, function, *args):
+        """An FMI call through fmpy, as its status code: fmpy raises on fmi2Error and above."""
+        self._check_alive()
+        try:
+            function(*args)
+            return fmi2OK
+        except FMICallException as exc:
+            self.fatal = self.fatal or exc.status == 4
+            return exc.status
+
     def initialize(self, start_time=0.0, stop_time=None, **values):
-        """setupExperiment, enterInitializationMode, set values by name, exitInitializationMode."""
+        """setupExperiment, enterInitializationMode, set values by name, exitInitializationMode; returns the worst
+        status (3, fmi2Error, for invalid parameters: the messages name them)."""
         self.start_time = start_time
-        self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
-        self.fmu.enterInitializationMode()
-        self.set(**values)
-        self.fmu.exitInitializationMode()
+        status = max(self._call(self.fmu.setupExperiment, None, start_time, stop_time),
+                     self._call(self.fmu.enterInitializationMode), self.set(**values))
+        self._initialized = True
+        return max(status, self._call(self.fmu.exitInitializationMode))
+
+    def terminate(self):
+        self._terminated = True
+        return self._call(self.fmu.terminate)
 
     def variable(self, name):
         try:
@@ -81,9 +99,10 @@ class FmuHarness:
                                "and calling it could crash the process")
 
     def set(self, **values):
-        self._check_alive()
-        for name, value in values.items():
-            fmi_values.set_values(self.fmu, [self.variable(name)], [value])
+        """Set by name; returns the worst status (fmi2Error for a value the FMU refuses)."""
+        variables = [self.variable(name) for name in values]
+        return max([self._call(fmi_values.set_values, self.fmu, [v], [x]) for v, x in zip(variables, values.values())],
+                   default=fmi2OK)
 
     def get(self, *names):
         """One value for one name, a list for several."""
@@ -119,10 +138,12 @@ class FmuHarness:
         if self._freed:
             return
         self._freed = True
-        if self.fatal:  # terminate or free on an instance that failed fatally can crash the process: leak it
+        if self.fatal:  # the FMU refuses every call after fmi2Fatal; pythonfmu's part of it is leaked by design
             return
         try:
-            self.fmu.terminate()
+            if self._initialized and not self._terminated:
+                self._terminated = True
+                self.fmu.terminate()
         finally:
             self.fmu.freeInstance()
             fmi_logging.release(self.instance_name)

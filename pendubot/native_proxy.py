@@ -1,9 +1,10 @@
-"""Make a pythonfmu FMU load in hosts without Python: put the C proxy in front of pythonfmu's Linux binary.
+"""Put the C proxy in front of pythonfmu's Linux binary: the FMUs load in hosts without Python, and every fmi2 call
+passes the proxy's FMI 2.0 guard (argument and state checks, resource URI parsing, status mapping, teardown).
 
 pythonfmu's binaries/linux64/<model>.so calls the Python C API without linking libpython, so it loads only in a
 process that already has Python (fmpy, libcosimpy). `install_proxy` rewrites a built FMU in place:
 
-    binaries/linux64/<model>.so              -> native/pendubot_fmi2_proxy.c, compiled (exports the same fmi2*)
+    binaries/linux64/<model>.so              -> native/*.c (PROXY_SOURCES), compiled (exports the same fmi2*)
     binaries/linux64/libpythonfmu-export.so  <- pythonfmu's library, byte for byte
 
 On the first fmi2Instantiate the proxy finds the Python C API (already in the process, else a system
@@ -25,10 +26,11 @@ from pendubot import ROOT
 
 NATIVE_DIR = ROOT / "native"
 PREBUILT_PROXY = NATIVE_DIR / "linux64" / "pendubot_fmi2_proxy.so"
+PROXY_SOURCES = ("proxy.h", "proxy_python.c", "proxy_uri.c", "pendubot_fmi2_proxy.c")  # hash order, as in the Makefile
 PLATFORM_DIR = "binaries/linux64"
 REAL_LIBRARY = "libpythonfmu-export.so"       # pythonfmu's own file name and soname; the proxy loads this name
 OVERRIDE_VARIABLE = "PENDUBOT_LIBPYTHON"      # optional: path or soname of the libpython to use
-LIBPYTHON_CANDIDATES = tuple(f"libpython3.{minor}.so.1.0" for minor in range(13, 7, -1))  # as in the C source
+LIBPYTHON_CANDIDATES = tuple(f"libpython3.{minor}.so.1.0" for minor in range(13, 7, -1))  # as in proxy_python.c
 
 
 class ProxyError(RuntimeError):
@@ -36,7 +38,7 @@ class ProxyError(RuntimeError):
 
 
 def compile_proxy(out_dir, cc="gcc"):
-    """Compile native/pendubot_fmi2_proxy.c (and the C test host) into out_dir; return the proxy's path."""
+    """Compile the proxy (and the C test and fuzz hosts) into out_dir; return the proxy's path."""
     out_dir = Path(out_dir).resolve()
     result = subprocess.run(["make", "-s", "-C", str(NATIVE_DIR), f"OUT={out_dir}", f"CC={cc}"],
                             capture_output=True, text=True)
@@ -53,7 +55,7 @@ def wrap_binaries(members, model_identifier, proxy=PREBUILT_PROXY):
         raise ProxyError(f"no proxy binary at {proxy}; run `make -C {NATIVE_DIR}` to build it")
     proxy_bytes = proxy.read_bytes()
     if b"fmi2Instantiate" not in proxy_bytes or b"PyGILState_Ensure" not in proxy_bytes:
-        raise ProxyError(f"{proxy} is not the pendubot FMU proxy (built from native/pendubot_fmi2_proxy.c)")
+        raise ProxyError(f"{proxy} is not the pendubot FMU proxy (built from {NATIVE_DIR})")
     binary, real = f"{PLATFORM_DIR}/{model_identifier}.so", f"{PLATFORM_DIR}/{REAL_LIBRARY}"
     if binary not in members:
         raise ProxyError(f"the FMU has no {binary}; build it with pythonfmu first")

@@ -217,8 +217,10 @@ def run_fmu(path, unzip_dir, form, gain_mode, X, Y, U):
 
 
 def test_default_model_is_the_design_model():
-    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design) are the simulated plant's
-    assert np.array_equal(np.array(kd.AD), AD) and np.array_equal(np.array(kd.BD), BD)
+    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design) are the simulated plant's;
+    # recomputed here by the installed scipy, whose last bits vary between versions and CPUs: 1e-12 relative
+    np.testing.assert_allclose(np.array(kd.AD), AD, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(np.array(kd.BD), BD, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("case", FMU_CASES)

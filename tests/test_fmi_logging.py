@@ -14,13 +14,13 @@ def test_messages_go_to_their_own_instance(built_fmus):
         for h in (plant, lqr, other_plant):
             h.initialize()
         plant.set(tau=float("nan"))
-        assert plant.do_step(0.0, 0.01) == 2
+        assert plant.do_step(0.0, 0.01) == 3  # fmi2Error
         assert any("input tau = nan" in m for m in plant.errors())
         assert lqr.errors() == [] and other_plant.errors() == []
         lqr.close()
         gc.collect()
         other_plant.set(m1=-1.0)
-        assert other_plant.do_step(0.0, 0.01) == 2  # logs after a freed instance: must not crash
+        assert other_plant.do_step(0.0, 0.01) == 3  # logs after a freed instance: must not crash
         assert any("m1 = -1.0" in m for m in other_plant.errors())
         assert not any("m1" in m for m in plant.errors())
     finally:

@@ -1,9 +1,10 @@
 """Bad input per FMU: non-finite inputs, invalid parameters, bad steps, calls in the wrong phase.
 
-Expected behaviour (DESIGN.md section 5, pendubot/fmi_base.py): the doStep is refused with fmi2Discard (2), an
-error message says what is wrong (checked by key words), nothing escapes as fmi2Fatal, the instance keeps its
-state (a later valid step continues exactly like a run that never saw the bad input), and it still terminates
-and frees cleanly. The last test repeats the cases in a separate process to prove that the host survives them.
+Expected behaviour (pendubot/fmi_base.py and the C guard, native/pendubot_fmi2_proxy.c): the call is refused
+with fmi2Error (3), or fmi2Discard (2) for a step that cannot be completed, an error message says what is wrong
+(checked by key words), nothing escapes as fmi2Fatal, the instance keeps its state (a later valid step continues
+exactly like a run that never saw the bad input), and it still terminates and frees cleanly. The last test
+repeats the cases in a separate process to prove that the host survives them.
 """
 import math
 import subprocess
@@ -17,6 +18,7 @@ from pendubot.build import FMU_SOURCES
 MODELS = tuple(source.model for source in FMU_SOURCES)
 STEP_S = 0.01
 DISCARD = 2
+ERROR = 3
 INPUTS = {
     "PendubotPlant": ("tau",),
     "NoiseSource": ("u1", "u2", "u3", "u4"),
@@ -44,9 +46,9 @@ def new_messages(fmu, mark):
     return [text for status, text in fmu.messages[mark:]]
 
 
-def assert_refused(fmu, status, mark, *keywords):
-    """status is fmi2Discard and one new message has all the key words; nothing was fatal."""
-    assert status == DISCARD, f"status {status}, messages {new_messages(fmu, mark)}"
+def assert_refused(fmu, status, mark, *keywords, expected=ERROR):
+    """status is fmi2Error (or `expected`) and one new message has all the key words; nothing was fatal."""
+    assert status == expected, f"status {status}, messages {new_messages(fmu, mark)}"
     texts = new_messages(fmu, mark)
     assert any(all(word.lower() in text.lower() for word in keywords) for text in texts), (keywords, texts)
     assert_not_fatal(fmu)
@@ -137,8 +139,7 @@ PARAMETER_CASES = [  # (model, parameters, key words of the message)
 def test_invalid_parameter_is_reported_at_initialization_and_refuses_every_step(open_fmu, model, parameters,
                                                                               keywords):
     fmu = open_fmu(model)
-    fmu.initialize(**parameters)
-    assert_refused(fmu, DISCARD, 0, *keywords)  # logged by exitInitializationMode (which cannot fail in pythonfmu)
+    assert_refused(fmu, fmu.initialize(**parameters), 0, *keywords)  # exitInitializationMode returns fmi2Error
     for attempt in range(2):
         mark = len(fmu.messages)
         fmu.set(**GOOD_INPUTS[model])
@@ -182,9 +183,9 @@ def test_repaired_initialization_starts_from_the_initial_state_parameters(open_f
     from the build-time default. Reference: the same plant initialized with valid parameters."""
     expected = reference_run(open_fmu, "PendubotPlant", dict(q1_0=1.2), 3)
     fmu = open_fmu("PendubotPlant")
-    fmu.initialize(m1=-1.0, q1_0=1.2)
+    assert fmu.initialize(m1=-1.0, q1_0=1.2) == ERROR
     assert fmu.get("q1") == 1.2
-    assert fmu.do_step(0.0, STEP_S) == DISCARD
+    assert fmu.do_step(0.0, STEP_S) == ERROR
     fmu.set(m1=0.1)
     assert run_steps(fmu, "PendubotPlant", 0, 3) == expected
     close_cleanly(fmu)
@@ -198,7 +199,8 @@ def test_plant_state_becoming_nonfinite_is_refused_and_the_state_kept(open_fmu):
     assert run_steps(fmu, "PendubotPlant", 0, 1) == expected[:1]
     fmu.set(tau=1e300)
     mark = len(fmu.messages)
-    assert_refused(fmu, fmu.do_step(STEP_S, STEP_S), mark, "state became non-finite", "reduce the step")
+    assert_refused(fmu, fmu.do_step(STEP_S, STEP_S), mark, "state became non-finite", "reduce the step",
+                   expected=DISCARD)
     assert fmu.get(*OUTPUTS["PendubotPlant"]) == expected[0]  # kept at the last good step
     assert run_steps(fmu, "PendubotPlant", 1, 3) == expected[1:]
     close_cleanly(fmu)
@@ -207,14 +209,14 @@ def test_plant_state_becoming_nonfinite_is_refused_and_the_state_kept(open_fmu):
 # --- bad steps -----------------------------------------------------------------------------------------------
 
 STEP_CASES = {  # id -> (current time, step size, key words); the instance is at t = 0.01 after one step
-    "zero_step": (STEP_S, 0.0, ["step size 0.0", "positive finite"]),
-    "negative_step": (STEP_S, -STEP_S, ["step size -0.01", "positive finite"]),
-    "nan_step": (STEP_S, math.nan, ["step size nan", "positive finite"]),
-    "infinite_step": (STEP_S, math.inf, ["step size inf", "positive finite"]),
+    "zero_step": (STEP_S, 0.0, ["step size 0;", "positive and finite"]),
+    "negative_step": (STEP_S, -STEP_S, ["step size -0.01", "positive and finite"]),
+    "nan_step": (STEP_S, math.nan, ["step size nan", "positive and finite"]),
+    "infinite_step": (STEP_S, math.inf, ["step size inf", "positive and finite"]),
     "time_ahead": (0.5, STEP_S, ["doStep at t = 0.5", "current communication point is t = 0.01"]),
     "time_behind": (0.0, STEP_S, ["doStep at t = 0.0", "current communication point is t = 0.01"]),
     "time_slightly_off": (STEP_S + 1e-6, STEP_S, ["current communication point is t = 0.01"]),
-    "time_nan": (math.nan, STEP_S, ["doStep at t = nan", "current communication point"]),
+    "time_nan": (math.nan, STEP_S, ["doStep at t = nan", "communication point must be finite"]),
 }
 
 
@@ -251,18 +253,19 @@ def test_step_within_the_time_tolerance_is_accepted(open_fmu):
 
 @pytest.mark.parametrize("model", MODELS)
 def test_do_step_before_initialization(open_fmu, model):
+    # refused by the C guard before the slave sees the call
     fmu = open_fmu(model)
-    assert_refused(fmu, fmu.do_step(0.0, STEP_S), 0, "doStep called in phase 'instantiated'",
-                   "exitInitializationMode")
+    assert_refused(fmu, fmu.do_step(0.0, STEP_S), 0, "fmi2DoStep is not allowed", "instantiated",
+                   "fmi2EnterInitializationMode next")
     fmu.fmu.setupExperiment(startTime=0.0)
     fmu.fmu.enterInitializationMode()
     mark = len(fmu.messages)
-    assert_refused(fmu, fmu.do_step(0.0, STEP_S), mark, "doStep called in phase 'initialization'")
+    assert_refused(fmu, fmu.do_step(0.0, STEP_S), mark, "fmi2DoStep is not allowed", "initialization mode")
     fmu.fmu.exitInitializationMode()
     assert fmu.do_step(0.0, STEP_S) == 0  # the refused calls did not spoil the initialization
-    fmu.fmu.terminate()
+    assert fmu.terminate() == 0
     mark = len(fmu.messages)
-    assert_refused(fmu, fmu.do_step(STEP_S, STEP_S), mark, "doStep called in phase 'terminated'")
+    assert_refused(fmu, fmu.do_step(STEP_S, STEP_S), mark, "fmi2DoStep is not allowed", "terminated")
     close_cleanly(fmu)
 
 
@@ -296,10 +299,10 @@ SURVIVOR = textwrap.dedent(r"""
             assert fmu.do_step(0.0, 0.01) == 0, fmu.errors()
             fmu.close()
             fmu = FmuHarness(path)
-            fmu.initialize(**bad_parameters[model])
+            statuses.append(fmu.initialize(**bad_parameters[model]))  # invalid parameters
             fmu.get(outputs[model])
-            statuses.append(fmu.do_step(0.0, 0.01))               # invalid parameters
-            fmu.fmu.terminate()
+            statuses.append(fmu.do_step(0.0, 0.01))
+            fmu.terminate()
             statuses.append(fmu.do_step(0.0, 0.01))               # after terminate
             fmu.close()
             fatal = [m for m in fmu.messages if m[0] == "fatal"]
@@ -316,5 +319,5 @@ def test_host_process_survives_all_bad_calls(built_fmus, tmp_path):
     result = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, (f"the host process ended with {result.returncode} (negative: killed by a "
                                     f"signal)\nstdout:\n{result.stdout}\nstderr:\n{result.stderr}")
-    assert "statuses [2]" in result.stdout  # every bad call was refused with fmi2Discard, none fatal
+    assert "statuses [3]" in result.stdout  # every bad call was refused with fmi2Error, none fatal
     assert result.stdout.rstrip().endswith("SURVIVED")

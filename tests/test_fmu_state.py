@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as kd
@@ -141,12 +142,12 @@ def test_state_keeps_a_pending_invalid_parameter(open_fmu):
     fmu.set(m1=-1.0)
     state = fmu.fmu.getFMUstate()
     fmu.fmu.setFMUstate(state)
-    assert fmu.do_step(STEP_S, STEP_S) == 2
+    assert fmu.do_step(STEP_S, STEP_S) == 3  # fmi2Error
     assert "m1 = -1.0 must be positive" in fmu.errors()[-1]
     fmu.set(m1=0.1)
     assert fmu.do_step(STEP_S, STEP_S) == 0
     fmu.fmu.setFMUstate(state)  # back to the pending invalid value
-    assert fmu.do_step(2 * STEP_S, STEP_S) == 2
+    assert fmu.do_step(2 * STEP_S, STEP_S) == 3
     fmu.fmu.freeFMUstate(state)
 
 
@@ -159,8 +160,9 @@ def test_state_saved_before_initialization(open_fmu):
     first = run(fmu, plant_inputs, ("q1", "q2"), 0, 10)
     fmu.fmu.setFMUstate(state)
     fmu.fmu.freeFMUstate(state)
-    assert fmu.do_step(10 * STEP_S, STEP_S) == 2
-    assert "phase 'instantiated'" in fmu.errors()[-1]
-    assert fmu.get("q1") == math.pi / 2  # outputs follow the restored initial-state parameters again
+    assert fmu.do_step(10 * STEP_S, STEP_S) == 3  # refused by the C guard: the instance is instantiated again
+    assert "fmi2DoStep is not allowed when the instance is instantiated" in fmu.errors()[-1]
+    with pytest.raises(FMICallException):  # FMI 2.0: no fmi2GetReal before enterInitializationMode
+        fmu.get("q1")
     fmu.initialize(q1_0=math.pi / 2 + 0.1)
     assert run(fmu, plant_inputs, ("q1", "q2"), 0, 10) == first

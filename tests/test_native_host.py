@@ -29,7 +29,7 @@ import pytest
 from pendubot import build
 from pendubot import native_proxy
 from pendubot.native_proxy import (LIBPYTHON_CANDIDATES, NATIVE_DIR, OVERRIDE_VARIABLE, PREBUILT_PROXY,
-                                   REAL_LIBRARY, ProxyError, install_proxy, remove_proxy)
+                                   PROXY_SOURCES, REAL_LIBRARY, ProxyError, install_proxy, remove_proxy)
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() != "x86_64",
                                 reason="the FMU proxy is built for linux64 (x86_64) only")
@@ -335,9 +335,9 @@ def _build_info():
 
 def test_committed_proxy_is_built_from_the_committed_source():
     info = _build_info()
-    source = hashlib.sha256((NATIVE_DIR / "pendubot_fmi2_proxy.c").read_bytes()).hexdigest()
+    source = hashlib.sha256(b"".join((NATIVE_DIR / name).read_bytes() for name in PROXY_SOURCES)).hexdigest()
     binary = hashlib.sha256(PREBUILT_PROXY.read_bytes()).hexdigest()
-    assert info["source-sha256"] == source, "native/pendubot_fmi2_proxy.c changed: run `make -C native`"
+    assert info["source-sha256"] == source, "the proxy's sources in native/ changed: run `make -C native`"
     assert info["binary-sha256"] == binary, "native/linux64/pendubot_fmi2_proxy.so changed: run `make -C native`"
 
 
@@ -391,7 +391,7 @@ def test_proxy_exports_what_pythonfmu_exports_and_is_not_tied_to_this_machine():
 
 
 def test_candidate_list_matches_the_c_source():
-    source = (NATIVE_DIR / "pendubot_fmi2_proxy.c").read_text()
+    source = (NATIVE_DIR / "proxy_python.c").read_text()
     newest = int(re.search(r"#define NEWEST_MINOR (\d+)", source).group(1))
     oldest = int(re.search(r"#define OLDEST_MINOR (\d+)", source).group(1))
     assert LIBPYTHON_CANDIDATES == tuple(f"libpython3.{m}.so.1.0" for m in range(newest, oldest - 1, -1))

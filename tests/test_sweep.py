@@ -163,8 +163,9 @@ stop_s = 0.2
     assert series.num_rows == 21 and series.column("time").to_pylist()[-1] == pytest.approx(0.2)
     assert "plant.q1" in series.column_names
     bad = rows[1]
-    assert bad["error_kind"] == "fmu_error" and "doStep" in bad["error"] and bad["success"] is False
-    assert bad["set.plant.m1"] == -1.0 and bad["steps"] >= 1
+    assert bad["error_kind"] == "fmu_error" and bad["success"] is False
+    assert "exitInitializationMode" in bad["error"] and "m1 = -1.0 must be positive" in bad["error"]
+    assert bad["set.plant.m1"] == -1.0
     assert rows[0]["success"] and rows[0]["steps"] == 21 and rows[0]["metric.balanced"]
     summary = {r["plant.m1"]: r for r in result.summary}
     assert summary[-1.0]["failed"] == 1 and summary[-1.0]["success_rate"] == 0.0
