@@ -2,7 +2,7 @@
  * fmi2_host: the smallest FMI 2.0 co-simulation importer, a C program with no Python in it.
  * Used by tests/test_native_host.py to prove that FMUs load, simulate and let the process exit cleanly.
  *
- *   fmi2_host [--parallel] [--free-at-exit] N_STEPS STEP_S FMU [FMU ...]
+ *   fmi2_host [--parallel] [--free-at-exit] [--uri FORM] N_STEPS STEP_S FMU [FMU ...]
  *                                          with FMU = UNZIPPED_DIR:MODEL_IDENTIFIER:GUID[:VR,VR,...]
  *
  * For every FMU it dlopen()s UNZIPPED_DIR/binaries/linux64/MODEL_IDENTIFIER.so (RTLD_LOCAL, as FMI importers
@@ -16,6 +16,9 @@
  *   --parallel      instantiate all FMUs at the same moment, each on its own thread (as parallel masters do)
  *   --free-at-exit  free the instances and close the libraries from an atexit handler registered before any
  *                   FMU is loaded (as a C++ host with static objects does), instead of before main returns
+ *   --uri FORM      how the resource location is written (RFC 8089): "file3" file:///dir (default, the folder
+ *                   as is, not encoded), "file1" file:/dir, "localhost" file://localhost/dir, "encoded"
+ *                   file:///dir with every byte but [A-Za-z0-9/] percent-encoded
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -127,14 +130,24 @@ static int load(Fmu *f)
 
 static Fmu fmus[MAX_FMUS];
 static int n_fmus;
+static const char *uri_form = "file3";
 static Callbacks callbacks = {logger, calloc, free, NULL, NULL};
 static pthread_barrier_t barrier;
 
 static void *instantiate(void *arg)
 {
     Fmu *f = arg;
-    char resources[PATH_MAX + 256];
-    snprintf(resources, sizeof resources, "file://%s/resources", f->dir);
+    char resources[3 * PATH_MAX + 256], encoded[3 * PATH_MAX] = "";
+    const char *prefix = strcmp(uri_form, "file1") == 0 ? "file:" : strcmp(uri_form, "localhost") == 0
+                         ? "file://localhost" : "file://";
+    if (strcmp(uri_form, "encoded") == 0) {
+        size_t n = 0;
+        for (const unsigned char *c = (const unsigned char *)f->dir; *c && n + 4 < sizeof encoded; c++) {
+            int plain = (*c >= 'a' && *c <= 'z') || (*c >= 'A' && *c <= 'Z') || (*c >= '0' && *c <= '9') || *c == '/';
+            n += plain ? (size_t)snprintf(encoded + n, 2, "%c", *c) : (size_t)snprintf(encoded + n, 4, "%%%02X", *c);
+        }
+    }
+    snprintf(resources, sizeof resources, "%s%s/resources", prefix, *encoded ? encoded : f->dir);
     pthread_barrier_wait(&barrier);
     f->c = f->instantiate(f->model, 1 /* fmi2CoSimulation */, f->guid, resources, &callbacks, 0, 0);
     return NULL;
@@ -160,11 +173,12 @@ int main(int argc, char **argv)
     for (; first < argc && strncmp(argv[first], "--", 2) == 0; first++) {
         if (strcmp(argv[first], "--parallel") == 0) parallel = 1;
         else if (strcmp(argv[first], "--free-at-exit") == 0) free_at_exit = 1;
+        else if (strcmp(argv[first], "--uri") == 0 && first + 1 < argc) uri_form = argv[++first];
         else first = argc;
     }
     int n = argc - first - 2;
     if (n < 1 || n > MAX_FMUS) {
-        fprintf(stderr, "usage: %s [--parallel] [--free-at-exit] N_STEPS STEP_S DIR:MODEL:GUID[:VR,...] ...\n",
+        fprintf(stderr, "usage: %s [--parallel] [--free-at-exit] [--uri FORM] N_STEPS STEP_S DIR:MODEL:GUID[:VR,...] ...\n",
                 argv[0]);
         return 2;
     }

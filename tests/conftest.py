@@ -1,4 +1,7 @@
 """Shared fixtures. FMUs are always built into pytest's temporary folders, never into fmus/."""
+import shutil
+import zipfile
+
 import pytest
 
 from pendubot.build import FMU_SOURCES, build_all
@@ -34,3 +37,32 @@ def open_fmu(built_fmus):
     yield open_
     for harness in reversed(opened):
         harness.close()
+
+
+@pytest.fixture(scope="session")
+def c_tools(tmp_path_factory):
+    """The proxy, the C test host (fmi2_host) and the C fuzz host (fmi2_fuzz) compiled from native/ into a
+    temporary folder; returns that folder. No Python is linked into the hosts."""
+    if shutil.which("gcc") is None or shutil.which("make") is None:
+        pytest.skip("gcc and make are needed to compile the C hosts in native/")
+    from pendubot import native_proxy
+    out = tmp_path_factory.mktemp("c_tools")
+    native_proxy.compile_proxy(out)
+    return out
+
+
+def unzip_fmu(fmu, dest):
+    """Extract an FMU; returns (folder, model identifier, GUID, {variable name: (value reference, type,
+    causality)}), what a C host needs to load it."""
+    from fmpy import read_model_description
+    with zipfile.ZipFile(fmu) as archive:
+        archive.extractall(dest)
+    description = read_model_description(str(fmu))
+    variables = {v.name: (v.valueReference, v.type, v.causality) for v in description.modelVariables}
+    return dest, description.coSimulation.modelIdentifier, description.guid, variables
+
+
+@pytest.fixture(scope="session")
+def unzip():
+    """unzip_fmu as a fixture."""
+    return unzip_fmu

@@ -1,0 +1,161 @@
+"""The FMUs never take a host down: the C guard (native/pendubot_fmi2_proxy.c) tried from hosts without Python.
+
+- a C fuzz host (native/fmi2_fuzz.c) runs random FMI 2.0 call sequences, legal and illegal, one per child process,
+  FUZZ_SEQUENCES per FMU in CI (PENDUBOT_C_FUZZ_SEQUENCES for the long run): no signal, no hang, no violation
+  (a status out of range, OK after a Fatal, writes past a buffer, a NULL log category, an instance for arguments
+  that must be refused);
+- resource URIs in every file: form, from a folder whose name has a space, a non-ASCII letter and the text "%20";
+- a host that frees its instances from an exit handler, with long unzip paths, 20 runs of 20;
+- valgrind memcheck over a whole run of the four FMUs (exit handlers included) reports no error;
+- fmi-sim with an invalid parameter exits non-zero and shows the FMU's message.
+Every native run has an empty environment (no LD_PRELOAD, PYTHONHOME, PATH).
+"""
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pendubot.native_proxy import NATIVE_DIR
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() != "x86_64",
+                                reason="the FMU proxy is built for linux64 (x86_64) only")
+
+MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "LqrGain")
+FUZZ_SEQUENCES = int(os.environ.get("PENDUBOT_C_FUZZ_SEQUENCES", 500))
+UNUSUAL = "dir ü %20 x"  # a space, a non-ASCII letter, and "%20", which pythonfmu itself would turn into a space
+STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+def _spec(unzipped, vr_names=None):
+    folder, model, guid, variables = unzipped
+    names = vr_names or [n for n, (_, kind, causality) in variables.items() if causality == "output" and kind == "Real"]
+    return f"{folder}:{model}:{guid}:{','.join(str(variables[n][0]) for n in names)}"
+
+
+def _specs(built_fmus, unzip, parent):
+    return [_spec(unzip(built_fmus[m], Path(parent) / m)) for m in MODELS]
+
+
+def _run(command, timeout=300, env=None):
+    return subprocess.run([str(c) for c in command], env=env or {}, capture_output=True, text=True, timeout=timeout)
+
+
+# ---- the C fuzz host --------------------------------------------------------------------------------------------
+
+def _vrs(variables, kind, causality=None):
+    return ",".join(str(vr) for vr, k, c in variables.values() if k == kind and causality in (None, c)) or "0"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_c_fuzz_host_finds_no_crash_hang_or_violation(built_fmus, unzip, c_tools, tmp_path, model):
+    folder, identifier, guid, variables = unzip(built_fmus[model], tmp_path / UNUSUAL / model)
+    run = _run([c_tools / "fmi2_fuzz", "--sequences", FUZZ_SEQUENCES, "--seed", 1,
+                "--real", _vrs(variables, "Real"), "--integer", _vrs(variables, "Integer"),
+                "--inputs", _vrs(variables, "Real", "input"), folder, identifier, guid],
+               timeout=120 + FUZZ_SEQUENCES)
+    assert run.stdout.strip(), f"the fuzz host printed nothing (exit {run.returncode}):\n{run.stderr[-3000:]}"
+    report = json.loads(run.stdout)
+    print(f"{model}: {report['sequences']} sequences in {report['seconds']:.1f} s, "
+          f"{sum(sum(c.values()) for c in report['calls'].values())} calls")
+    assert report["sequences"] == FUZZ_SEQUENCES
+    assert (report["crashes"], report["hangs"], report["violations"]) == (0, 0, 0), report["failures"]
+    assert run.returncode == 0
+    # the sequences reached deep into the state machine: every call was made, doStep succeeded and was refused
+    steps = report["calls"]["fmi2DoStep"]
+    assert steps["OK"] > 100 and steps["Error"] > 10, steps
+    assert report["calls"]["fmi2Instantiate"]["NULL"] > 10, "no refused instantiation was tried"
+    assert not any(c.get("Fatal") for c in report["calls"].values()), "an fmi2Fatal without a crash: see calls"
+
+
+# ---- resource URIs and folders ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("form", ["file3", "file1", "localhost", "encoded"])
+def test_every_file_uri_form_loads_from_an_unusual_folder(built_fmus, unzip, c_tools, tmp_path, form):
+    # file:///dir, file:/dir, file://localhost/dir, and every byte percent-encoded (RFC 8089, FMI 2.0 section 2.1.5)
+    run = _run([c_tools / "fmi2_host", "--uri", form, 5, 0.01, *_specs(built_fmus, unzip, tmp_path / UNUSUAL)])
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "refused" not in run.stderr, run.stderr
+
+
+def test_fmpy_runs_the_fmus_unzipped_under_an_unusual_folder(built_fmus, tmp_path):
+    # before the guard: exit 139 (pythonfmu did not decode the %C3%BC fmpy writes, and crashed on the missing file)
+    script = ("import sys, fmpy\n"
+              "for path in sys.argv[2:]:\n"
+              "    r = fmpy.simulate_fmu(fmpy.extract(path, unzipdir=sys.argv[1] + '/' + path.split('/')[-1]),\n"
+              "                          stop_time=0.1, output_interval=0.01)\n"
+              "    assert len(r) == 11, (path, len(r))\n"
+              "print('OK')\n")
+    run = subprocess.run([sys.executable, "-c", script, str(tmp_path / UNUSUAL), *map(str, built_fmus.values())],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and run.stdout.strip() == "OK", f"exit {run.returncode}:\n{run.stderr[-3000:]}"
+
+
+def test_sys_path_does_not_grow_with_instantiations(built_fmus, tmp_path):
+    # pythonfmu puts the resources folder in front of sys.path on every fmi2Instantiate; fmi_base keeps one entry
+    from pendubot.harness import FmuHarness
+    unzip_dir = tmp_path / "plant"
+    for _ in range(20):
+        FmuHarness(built_fmus["PendubotPlant"], unzip_dir=unzip_dir).close()
+    resources = str(unzip_dir / "resources")
+    assert sys.path.count(resources) == 1
+
+
+# ---- teardown ---------------------------------------------------------------------------------------------------
+
+def test_instances_freed_from_an_exit_handler_with_long_paths_20_of_20(built_fmus, unzip, c_tools, tmp_path):
+    # a C++ host with static objects frees its FMUs after main returns. Before the guard pythonfmu's library
+    # destructor freed its interpreter bookkeeping twice then: "corrupted double-linked list" in 2 runs of 3
+    specs = _specs(built_fmus, unzip, tmp_path / ("a-long-folder-name-" * 12) / ("deeper-" * 12))
+    failures = []
+    for attempt in range(20):
+        run = _run([c_tools / "fmi2_host", "--free-at-exit", 10, 0.01, *specs], timeout=120)
+        if run.returncode != 0:
+            failures.append((attempt, run.returncode, run.stderr[-500:]))
+    assert not failures, failures
+
+
+@pytest.mark.parametrize("mode", ["free-then-exit", "free-at-exit"])
+def test_valgrind_memcheck_reports_no_error_over_a_whole_run(built_fmus, unzip, c_tools, tmp_path, mode):
+    if shutil.which("valgrind") is None:
+        if os.environ.get("PENDUBOT_REQUIRE_VALGRIND"):  # set by .ci/run, which installs it
+            pytest.fail("valgrind is not installed")
+        pytest.skip("valgrind is not installed")
+    # PYTHONMALLOC=malloc: Python's small-object allocator reads memory valgrind cannot track; the suppressions
+    # cover only CPython's own uninitialised-value reports inside libpython (see the file)
+    flags = ["--free-at-exit"] if mode == "free-at-exit" else []
+    run = _run(["valgrind", "-q", "--error-exitcode=99", f"--suppressions={NATIVE_DIR / 'valgrind-python.supp'}",
+                c_tools / "fmi2_host", *flags, 400, 0.01, *_specs(built_fmus, unzip, tmp_path)],
+               env={"PYTHONMALLOC": "malloc"}, timeout=900)
+    assert run.returncode == 0, f"valgrind: exit {run.returncode}\n{run.stderr[-6000:]}"
+    assert "==" not in run.stderr, run.stderr[-6000:]
+
+
+# ---- fmi-sim: an invalid parameter fails the run, with the FMU's message ---------------------------------------
+
+INVALID_PARAMETERS = [
+    ("PendubotPlant", "m1", "NaN", "parameter m1 = nan"),
+    ("PendubotPlant", "substeps", "0", "substeps = 0"),
+    ("NoiseSource", "variance1", "-1", "variance1 = -1.0"),
+    ("KalmanEstimator", "form", "7", "form = 7"),
+    ("LqrGain", "K1", "NaN", "K1..K4"),
+]
+
+
+@pytest.mark.parametrize("model,name,value,message", INVALID_PARAMETERS, ids=[f"{m}-{n}" for m, n, _, _ in
+                                                                               INVALID_PARAMETERS])
+def test_fmi_sim_fails_on_an_invalid_parameter_with_the_fmus_message(built_fmus, tmp_path, model, name, value,
+                                                                     message):
+    fmi_sim = shutil.which("fmi-sim")
+    if fmi_sim is None:
+        if os.environ.get("PENDUBOT_REQUIRE_FMI_SIM"):
+            pytest.fail("fmi-sim is not on PATH (cargo install fmi-sim; building it needs Debian's libclang-dev)")
+        pytest.skip("fmi-sim is not on PATH")
+    run = _run([fmi_sim, "--model", built_fmus[model], "-o", tmp_path / "out.csv", "co-simulation", "-s", 0,
+                "-f", 0.1, "--output-interval", 0.01, "--initial-values", f"{name}={value}"], timeout=120)
+    assert run.returncode != 0, f"fmi-sim exited 0 with {name} = {value}:\n{run.stdout[-2000:]}{run.stderr[-2000:]}"
+    assert message in run.stdout + run.stderr, run.stdout[-2000:] + run.stderr[-2000:]
