@@ -20,8 +20,17 @@
  * children inherit a running interpreter (starting Python costs 0.1-0.5 s). Every 50th sequence instead runs
  * in a child of a "cold" server forked before anything was loaded: dlopen and the first instantiate (Python's
  * start) are fuzzed too. Children tally every call's status in a MAP_SHARED table. On stdout one JSON object:
- * {"model","sequences","crashes","hangs","violations","seconds","calls":{fn:{status:n}},"failures":[...]}.
- * Exit status 0 iff there were no crashes, hangs or violations.
+ *   "model", "sequences", "max_calls", "seed", "jobs", "crashes", "hangs", "violations" (sequences with at
+ *   least one), "seconds" (wall time, load and warm-up included), "sequences_per_second",
+ *   "calls": {"fmi2DoStep": {"OK": n, "Warning", "Discard", "Error", "Fatal", "Pending", "invalid"}, ...,
+ *             "fmi2Instantiate": {"instance", "NULL"}, "fmi2FreeInstance": {"returned"},
+ *             "fmi2GetVersion": {"string", "NULL"}, ...},
+ *   "legal_instantiate_by_uri": {"file:///+%XX+/": {"instance", "NULL"}, ...}  (all arguments valid),
+ *   "crashes_by_call": {"fmi2DoStep signal 11": n, "fmi2DoStep hang": n, ...}  (the call in flight),
+ *   "slowest": [{"seed", "seconds", "cold"}, ...5], "missing": [functions not exported],
+ *   "failures": [{"seed", "what": "signal 11" | "hang" | "violation: ...", "call", "cold"[, "violation"]}, ...20]
+ * Exit status 0 iff there were no crashes, hangs or violations; 2 for a usage error or an FMU that does not
+ * load or survive the warm-up. Replay a failure with --replay SEED (add --cold if "cold" is true).
  *
  * A violation is an FMU misbehaving without crashing: a status outside 0..5, fmi2Pending, fmi2OK from an
  * instance after it returned fmi2Fatal, writes past the end of an output array or of the buffer given to
@@ -109,7 +118,8 @@ enum { B_PENDING = 5, B_INVALID, B_VALUE, B_NULL, N_BUCKET };
 static const char *const status_name[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending", "invalid"};
 
 /* ---- limits ---- */
-#define MAX_VR 64
+#define MAX_VR 64          /* n of one array call */
+#define MAX_LIST 4096      /* value references given by --real, --integer, --inputs */
 #define GUARD 8            /* elements after every output array that the FMU must leave alone */
 #define SER_GUARD 4096     /* bytes after the buffer given to fmi2SerializeFMUstate, likewise */
 #define MAX_INST 6         /* instances per sequence (live or freed) */
@@ -139,7 +149,7 @@ static struct {
     uint64_t seed, replay;
     int replaying, cold, jobs, verbose;
     double timeout_s;
-    VR real[MAX_VR], integer[MAX_VR], inputs[MAX_VR];
+    VR real[MAX_LIST], integer[MAX_LIST], inputs[MAX_LIST];
     size_t n_real, n_integer, n_inputs;
     const char *dir, *model, *guid;
     char abs_dir[PATH_MAX], resources[PATH_MAX + 16];
@@ -166,9 +176,7 @@ typedef struct {
     int n_st;
     Blob blob[MAX_BLOBS];
     int n_blob;
-    unsigned char stack_garbage[512];
-    unsigned char *heap_garbage;
-    const char *long_string;
+    unsigned char stack_garbage[512];  /* garbage on the stack (the context lives in a stack frame) */
 } Ctx;
 
 #define LONG_STRING 1000000
@@ -288,7 +296,7 @@ static fmi2Component bad_instance(Ctx *x)
                 if (!x->inst[i].alive && !tracked(x, x->inst[i].c)) return x->inst[i].c;
             return NULL;
     case 2: return random_pointer(x);
-    case 3: return x->heap_garbage;                 /* heap memory full of random bytes */
+    case 3: return heap_garbage;                    /* heap memory full of random bytes */
     case 4: return x->stack_garbage;                /* the same on the stack */
     default: {                                      /* another live instance than the current one */
         int i = (int)rnd(x, (unsigned)x->n_inst);
@@ -313,7 +321,7 @@ static const char *label(Ctx *x, const void *p)  /* for --replay: inst0, freed1,
         if (x->inst[i].c == p) return snprintf(b, 40, "%s%d", x->inst[i].alive ? "inst" : "freed", i), b;
     for (int i = 0; i < x->n_st; i++)
         if (x->st[i].p == p) return snprintf(b, 40, "%s%d", x->st[i].alive ? "state" : "freedstate", i), b;
-    if (p == x->heap_garbage) return "heap-garbage";
+    if (p == heap_garbage) return "heap-garbage";
     if (p == x->stack_garbage) return "stack-garbage";
     return snprintf(b, 40, "%p", p), b;
 }
@@ -359,7 +367,7 @@ static fmi2String string_value(Ctx *x)
         "%s%s%n%p", "a\nb\"c'\\", NULL, "",             /* format directives, escapes, NULL entry */
     };
     if (!B(x)) return chance(x, 0.5) ? "abc" : "h\xc3\xa9llo \xe2\x82\xac";
-    return chance(x, 0.1) ? x->long_string : PICK(x, bad);
+    return chance(x, 0.1) ? long_string : PICK(x, bad);
 }
 static VR weird_vr(Ctx *x)
 {
@@ -431,7 +439,7 @@ static fmi2FMUstate bad_state(Ctx *x, Inst *in)
     case 1: return n >= 0 && !x->st[n].alive ? x->st[n].p : NULL;
     case 2: return n >= 0 && x->st[n].owner != inst_index(x, in) ? x->st[n].p : NULL;
     case 3: return random_pointer(x);
-    case 4: return x->heap_garbage;
+    case 4: return heap_garbage;
     default: return x->stack_garbage;
     }
 }
@@ -509,7 +517,7 @@ static const char *bad_uri(Ctx *x, char *out, size_t size)
         return out;
     }
     default:                                    /* a very long path */
-        snprintf(out, size, "file:///%.*s", (int)(size - 16), x->long_string);
+        snprintf(out, size, "file:///%.*s", (int)(size - 16), long_string);
         return out;
     }
 }
@@ -527,7 +535,7 @@ static void g_instantiate(Ctx *x)
 #define BAD(i) (which == (i) || (x->bad && rnd(x, 8) == 0))
     char name[32];
     snprintf(name, sizeof name, "fuzz%d", x->n_inst);
-    const char *nm = BAD(0) ? (chance(x, 0.2) ? x->long_string : PICK(x, names)) : name;
+    const char *nm = BAD(0) ? (chance(x, 0.2) ? long_string : PICK(x, names)) : name;
     int type = BAD(1) ? PICK(x, types) : 1;
     const char *guid = BAD(2) ? PICK(x, guids) : opt.guid;
     int key = -1;
@@ -669,7 +677,7 @@ static void g_get_state(Ctx *x)
     fmi2Component c = pick_instance(x, &in);
     State *mine = own_state(x, in);
     fmi2FMUstate s = mine && chance(x, 0.2) ? mine->p : NULL;
-    if (B(x)) s = chance(x, 0.5) ? x->heap_garbage : random_pointer(x);
+    if (B(x)) s = chance(x, 0.5) ? heap_garbage : random_pointer(x);
     fmi2FMUstate before = s, *out = B(x) ? NULL : &s;
     begin(x, F_GetFMUstate, "c=%s *state=%s out=%s", label(x, c), label(x, s), out ? "&state" : "NULL");
     fmi2Status st = done(x, in, FN(StateOut_t, GetFMUstate)(c, out));
@@ -963,11 +971,7 @@ static int load_library(void)
         fprintf(stderr, "fmi2_fuzz: dlopen: %s\n", dlerror());
         return 0;
     }
-    for (int f = 0; f < N_FN; f++) {
-        char name[64];
-        snprintf(name, sizeof name, "%s", fn_name[f]);
-        api[f] = dlsym(lib, name);
-    }
+    for (int f = 0; f < N_FN; f++) api[f] = dlsym(lib, fn_name[f]);
     if (!api[F_Instantiate] || !api[F_FreeInstance]) {
         fprintf(stderr, "fmi2_fuzz: %s exports no fmi2Instantiate/fmi2FreeInstance\n", path);
         return 0;
@@ -979,14 +983,11 @@ static int load_library(void)
 static int run_sequence(uint64_t seed, long max_calls)
 {
     static const double bad_share[] = {0.3, 0.3, 0.3, 0.3, 0.1, 0.6};
-    static Ctx ctx;
-    Ctx *x = &ctx;
+    Ctx ctx, *x = &ctx;  /* on the stack: stack_garbage is a stack buffer */
     memset(x, 0, sizeof *x);
     x->rng = seed;
     x->cur = -1;
-    x->heap_garbage = heap_garbage;
-    x->long_string = long_string;
-    for (size_t i = 0; i < HEAP_GARBAGE; i++) x->heap_garbage[i] = (unsigned char)next(x);
+    for (size_t i = 0; i < HEAP_GARBAGE; i++) heap_garbage[i] = (unsigned char)next(x);
     for (size_t i = 0; i < sizeof x->stack_garbage; i++) x->stack_garbage[i] = (unsigned char)next(x);
     double p_bad = PICK(x, bad_share);
     long n_calls = max_calls / 2 + rnd(x, (unsigned)(max_calls - max_calls / 2 + 1));
@@ -1257,16 +1258,25 @@ static int replay_mode(void)
     _exit(failed);
 }
 
-static size_t parse_vrs(const char *text, VR *out)
+/* "0,1,5" -> {0, 1, 5}; returns the count, or -1 if the list is malformed or longer than MAX_LIST */
+static long parse_vrs(const char *text, VR *out)
 {
-    size_t n = 0;
-    for (const char *p = text; *p && n < MAX_VR;) {
+    long n = 0;
+    for (const char *p = text; *p; n++) {
         char *end;
-        out[n++] = (VR)strtoul(p, &end, 10);
-        p = *end == ',' ? end + 1 : end;
-        if (end == p && *p) return n;
+        unsigned long v = strtoul(p, &end, 10);
+        if (end == p || v > UINT_MAX || n == MAX_LIST || (*end && *end != ',')) return -1;
+        out[n] = (VR)v;
+        p = *end ? end + 1 : end;
     }
     return n;
+}
+static size_t vrs_or_die(const char *text, VR *out, int *bad)
+{
+    long n = parse_vrs(text, out);
+    if (n < 0) fprintf(stderr, "fmi2_fuzz: bad value reference list \"%s\" (at most %d, comma-separated)\n", text, MAX_LIST);
+    *bad |= n < 0;
+    return n < 0 ? 0 : (size_t)n;
 }
 
 static int usage(const char *argv0)
@@ -1279,7 +1289,7 @@ static int usage(const char *argv0)
 
 int main(int argc, char **argv)
 {
-    int a = 1;
+    int a = 1, bad_list = 0;
     opt.jobs = (int)sysconf(_SC_NPROCESSORS_ONLN);
     for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
         const char *o = argv[a], *v = a + 1 < argc ? argv[a + 1] : NULL;
@@ -1290,16 +1300,16 @@ int main(int argc, char **argv)
         if (strcmp(o, "--sequences") == 0) opt.sequences = atol(v);
         else if (strcmp(o, "--calls") == 0) opt.calls = atol(v);
         else if (strcmp(o, "--seed") == 0) opt.seed = strtoull(v, NULL, 10);
-        else if (strcmp(o, "--real") == 0) opt.n_real = parse_vrs(v, opt.real);
-        else if (strcmp(o, "--integer") == 0) opt.n_integer = parse_vrs(v, opt.integer);
-        else if (strcmp(o, "--inputs") == 0) opt.n_inputs = parse_vrs(v, opt.inputs);
+        else if (strcmp(o, "--real") == 0) opt.n_real = vrs_or_die(v, opt.real, &bad_list);
+        else if (strcmp(o, "--integer") == 0) opt.n_integer = vrs_or_die(v, opt.integer, &bad_list);
+        else if (strcmp(o, "--inputs") == 0) opt.n_inputs = vrs_or_die(v, opt.inputs, &bad_list);
         else if (strcmp(o, "--timeout-s") == 0) opt.timeout_s = atof(v);
         else if (strcmp(o, "--jobs") == 0) opt.jobs = atoi(v);
         else if (strcmp(o, "--replay") == 0) opt.replay = strtoull(v, NULL, 10), opt.replaying = 1;
         else if (strcmp(o, "--leak") == 0) opt.leak = atol(v);
         else return usage(argv[0]);
     }
-    if (argc - a != 3 || opt.sequences < 1 || opt.calls < 1) return usage(argv[0]);
+    if (argc - a != 3 || opt.sequences < 1 || opt.calls < 1 || bad_list) return usage(argv[0]);
     opt.dir = argv[a], opt.model = argv[a + 1], opt.guid = argv[a + 2];
     if (!realpath(opt.dir, opt.abs_dir)) {
         perror(opt.dir);
