@@ -5,7 +5,9 @@
 """
 import json
 import math
+import signal
 import sys
+import threading
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,6 +91,43 @@ class Deadline:
         if _time.perf_counter() - self.started > self.deadline_s:
             raise SimulationError(f"timeout: the run took more than {self.deadline_s:g} s of wall time; "
                                   f"stopped at t = {t:.6g} s")
+
+    def on_end(self, master):
+        pass
+
+
+class Interrupt:
+    """Observer that turns Ctrl-C into a stop at the next communication point. While installed (`with`), SIGINT
+    only records the request: the default handler raises KeyboardInterrupt wherever the signal lands, often in a
+    pythonfmu FMU's Python code, which turns it into fmi2Fatal and loses the instance. The KeyboardInterrupt is
+    raised here instead, between FMU calls, so the run ends "interrupted" with what it recorded. Installed only in
+    the main thread and over Python's default handler: a SIGINT that is ignored (sweep workers) or handled by
+    someone else stays so, and off the main thread (where no handler can be set) nothing changes."""
+
+    def __init__(self):
+        self.requests, self.previous = 0, None
+
+    def __enter__(self):
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self.previous = signal.signal(signal.SIGINT, self._request)
+        return self
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+            self.previous = None
+        return False
+
+    def _request(self, signum, frame):
+        self.requests += 1   # a second Ctrl-C changes nothing: the run stops at the next point anyway
+
+    def on_start(self, master):
+        self.on_step(master, 0, master.time)
+
+    def on_step(self, master, k, t):
+        if self.requests:
+            raise KeyboardInterrupt
 
     def on_end(self, master):
         pass
@@ -223,38 +262,45 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
     observers = [recorder] + ([Progress()] if progress else [])
     if deadline_s is not None:
         observers.append(Deadline(deadline_s, started))
+    interrupt = Interrupt()
+    observers.append(interrupt)
     master = Master(scenario, observers=observers, warn=warn)
     if scenario.events:
         master.manipulators.append(TimedEvents(scenario, master.instances))
-    status, error, interrupted = "ok", "", False
+    status, error = "ok", ""
     t0 = _time.perf_counter()
-    try:
-        master.run()
-    except SimulationError as exc:
-        status, error = "failed", str(exc)
-    except KeyboardInterrupt:
-        status, error, interrupted = "interrupted", f"interrupted (SIGINT) at t = {master.time:.6g} s", True
-    except Exception as exc:  # an observer or a manipulator raised: keep what was recorded
-        status, error = "failed", f"{type(exc).__name__} in the run at t = {master.time:.6g} s: {exc}"
-    wall = _time.perf_counter() - t0
-    time, signals = recorder.arrays()
-    result = RunResult(scenario, time, signals, status=status, error=error, wall_s=wall)
-    if len(time):
-        result.metrics = compute_metrics(scenario, time, signals)
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        write_csv(out / "timeseries.csv", time, signals)
-        write_json(out / "metrics.json", {"scenario": str(scenario.path), "title": scenario.title,
-                                          "mode": scenario.mode, "status": status, "error": error,
-                                          "steps_recorded": len(time), "wall_s": wall, "metrics": result.metrics})
-        result.files = [out / "timeseries.csv", out / "metrics.json"]
-        if plot and len(time):
-            from pendubot import plots
-            result.files += plots.scenario_figures(result, out)
+    with interrupt:   # until the record is written, Ctrl-C only asks the run to stop (see Interrupt)
+        try:
+            master.run()
+        except SimulationError as exc:
+            status, error = "failed", str(exc)
+        except KeyboardInterrupt:
+            status, error = "interrupted", f"interrupted (SIGINT) at t = {master.time:.6g} s"
+        except Exception as exc:  # an observer or a manipulator raised: keep what was recorded
+            status, error = "failed", f"{type(exc).__name__} in the run at t = {master.time:.6g} s: {exc}"
+        wall = _time.perf_counter() - t0
+        time, signals = recorder.arrays()
+        result = RunResult(scenario, time, signals, status=status, error=error, wall_s=wall)
+        if len(time):
+            result.metrics = compute_metrics(scenario, time, signals)
+        if out_dir is not None:
+            out = Path(out_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            write_csv(out / "timeseries.csv", time, signals)
+            write_json(out / "metrics.json", {"scenario": str(scenario.path), "title": scenario.title,
+                                              "mode": scenario.mode, "status": status, "error": error,
+                                              "steps_recorded": len(time), "wall_s": wall,
+                                              "metrics": result.metrics})
+            result.files = [out / "timeseries.csv", out / "metrics.json"]
+    late = interrupt.requests and status != "interrupted"   # Ctrl-C once no point was left: the run ended alone
+    if plot and out_dir is not None and len(time) and not late:
+        from pendubot import plots
+        result.files += plots.scenario_figures(result, out)
     if status != "ok":
         kept = f"; wrote the {len(time)} points recorded before it to {out_dir}" if out_dir is not None else ""
         warn(f"{scenario.path.name}: run {status}: {error}{kept}")
-    if interrupted:
+    if status == "interrupted":
         raise KeyboardInterrupt(error)
+    if late:
+        raise KeyboardInterrupt(f"interrupted (SIGINT) as the run ended; it is kept with status {status!r}")
     return result

@@ -31,10 +31,11 @@ UNUSUAL = "dir ü %20 x"  # a space, a non-ASCII letter, and "%20", which python
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
 
-def _spec(unzipped, vr_names=None):
+def _spec(unzipped):
+    """fmi2_host's FMU argument DIR:MODEL:GUID:VRS, with the Real outputs."""
     folder, model, guid, variables = unzipped
-    names = vr_names or [n for n, (_, kind, causality) in variables.items() if causality == "output" and kind == "Real"]
-    return f"{folder}:{model}:{guid}:{','.join(str(variables[n][0]) for n in names)}"
+    outputs = [str(vr) for vr, kind, causality in variables.values() if causality == "output" and kind == "Real"]
+    return f"{folder}:{model}:{guid}:{','.join(outputs)}"
 
 
 def _specs(built_fmus, unzip, parent):
@@ -159,3 +160,17 @@ def test_fmi_sim_fails_on_an_invalid_parameter_with_the_fmus_message(built_fmus,
                 "-f", 0.1, "--output-interval", 0.01, "--initial-values", f"{name}={value}"], timeout=120)
     assert run.returncode != 0, f"fmi-sim exited 0 with {name} = {value}:\n{run.stdout[-2000:]}{run.stderr[-2000:]}"
     assert message in run.stdout + run.stderr, run.stdout[-2000:] + run.stderr[-2000:]
+
+
+# ---- logging ----------------------------------------------------------------------------------------------------
+
+def test_errors_reach_the_host_with_logging_off(open_fmu):
+    # FMI 2.0 lets an FMU report errors always; with loggingOn = fmi2False pythonfmu used to drop them all
+    fmu = open_fmu("PendubotPlant")
+    fmu.fmu.fmi2SetDebugLogging(fmu.fmu.component, 0, 0, None)
+    assert fmu.initialize(m1=-1.0) == 3
+    assert any("m1 = -1.0 must be positive" in text for status, text in fmu.messages if status == "error")
+    fmu.set(tau=1e300, tau_max=1e308)
+    mark = len(fmu.messages)
+    assert fmu.do_step(0.0, 0.01) == 3  # still refused for m1; the warnings of a logging instance are not sent
+    assert all(status == "error" for status, _ in fmu.messages[mark:])

@@ -171,12 +171,12 @@ stop_s = 0.2
     assert summary[-1.0]["failed"] == 1 and summary[-1.0]["success_rate"] == 0.0
     assert (tmp_path / "out" / "summary.csv").is_file() and result.files[-1].suffix == ".png"
 
-    slow = 'base = "@S/lqr_nominal.toml"\ntimeout_s = 0.5\n[experiment]\nstop_s = 30.0\n[axes]\n"plant.m1" = [0.1, 0.08]\n'
+    slow = 'base = "@S/lqr_nominal.toml"\ntimeout_s = 0.5\n[experiment]\nstop_s = 300.0\n[axes]\n"plant.m1" = [0.1, 0.08]\n'
     result = sw.run_sweep(write_sweep(tmp_path, slow, "slow.toml"), out_dir=tmp_path / "slow", workers=0,
                           progress=False, plots=False)
     rows = result.table.to_pylist()
-    assert [r["error_kind"] for r in rows] == ["timeout", "timeout"]   # 3000 steps take several seconds
-    assert rows[0]["error"].startswith("timeout: the run took more than 0.5 s") and rows[0]["steps"] < 3001
+    assert [r["error_kind"] for r in rows] == ["timeout", "timeout"]   # 30000 steps take several seconds
+    assert rows[0]["error"].startswith("timeout: the run took more than 0.5 s") and rows[0]["steps"] < 30001
     assert all(r["wall_s"] < 3.0 for r in rows)
 
 
