@@ -157,7 +157,8 @@ def test_fmi_sim_fails_on_an_invalid_parameter_with_the_fmus_message(built_fmus,
             pytest.fail("fmi-sim is not on PATH (cargo install fmi-sim; building it needs Debian's libclang-dev)")
         pytest.skip("fmi-sim is not on PATH")
     run = _run([fmi_sim, "--model", built_fmus[model], "-o", tmp_path / "out.csv", "co-simulation", "-s", 0,
-                "-f", 0.1, "--output-interval", 0.01, "--initial-values", f"{name}={value}"], timeout=120)
+                "-f", 0.1, "--output-interval", 0.01, "--init-values", f"{name}={value}"],
+               env={"RUST_LOG": "error"}, timeout=120)  # fmi-sim prints the FMU's messages through env_logger
     assert run.returncode != 0, f"fmi-sim exited 0 with {name} = {value}:\n{run.stdout[-2000:]}{run.stderr[-2000:]}"
     assert message in run.stdout + run.stderr, run.stdout[-2000:] + run.stderr[-2000:]
 
