@@ -246,9 +246,10 @@ def write_json(path, obj):
 
 
 def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=False, mode=None, warn=print,
-                 deadline_s=None):
+                 deadline_s=None, observers=()):
     """deadline_s: optional wall-time budget in seconds, counted from this call; a run still going then stops
-    at the next communication point with status "failed" and an error starting with "timeout"."""
+    at the next communication point with status "failed" and an error starting with "timeout".
+    observers: more observers of the master (on_start, on_step, on_end), called after the runner's own."""
     started = _time.perf_counter()
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, overrides)
@@ -259,12 +260,13 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
         if scenario.record and var not in scenario.record:
             scenario.record.append(var)
     recorder = Recorder()
+    extra_observers = list(observers)
     observers = [recorder] + ([Progress()] if progress else [])
     if deadline_s is not None:
         observers.append(Deadline(deadline_s, started))
     interrupt = Interrupt()
     observers.append(interrupt)
-    master = Master(scenario, observers=observers, warn=warn)
+    master = Master(scenario, observers=observers + extra_observers, warn=warn)
     if scenario.events:
         master.manipulators.append(TimedEvents(scenario, master.instances))
     status, error = "ok", ""

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from pendubot import ROOT, runner
-from pendubot.master import Master
 from pendubot.runner import run_scenario
 
 LQG = ROOT / "scenarios" / "lqg.toml"
@@ -31,19 +30,13 @@ class FailAt:
         pass
 
 
-def run_with_observer(monkeypatch, observer, **kw):
-    original = Master.__init__
-
-    def patched(self, scenario, observers=(), **kwargs):
-        original(self, scenario, observers=list(observers) + [observer], **kwargs)
-
-    monkeypatch.setattr(Master, "__init__", patched)
-    return run_scenario(LQG, warn=lambda m: None, **kw)
+def run_with_observer(observer, **kw):
+    return run_scenario(LQG, warn=lambda m: None, observers=[observer], **kw)
 
 
-def test_observer_exception_keeps_the_record(monkeypatch, tmp_path):
+def test_observer_exception_keeps_the_record(tmp_path):
     reference = run_scenario(LQG)
-    result = run_with_observer(monkeypatch, FailAt(50, RuntimeError("observer bug")), out_dir=tmp_path)
+    result = run_with_observer(FailAt(50, RuntimeError("observer bug")), out_dir=tmp_path)
     assert result.status == "failed" and "RuntimeError" in result.error and "observer bug" in result.error
     assert len(result.time) == 51  # the recorder (first observer) saw step 50 before the failing one
     np.testing.assert_array_equal(result.signals["plant.q1"], reference.signals["plant.q1"][:51])
@@ -51,9 +44,9 @@ def test_observer_exception_keeps_the_record(monkeypatch, tmp_path):
     assert saved["status"] == "failed" and saved["steps_recorded"] == 51
 
 
-def test_keyboard_interrupt_writes_then_propagates(monkeypatch, tmp_path):
+def test_keyboard_interrupt_writes_then_propagates(tmp_path):
     with pytest.raises(KeyboardInterrupt):
-        run_with_observer(monkeypatch, FailAt(120, KeyboardInterrupt()), out_dir=tmp_path)
+        run_with_observer(FailAt(120, KeyboardInterrupt()), out_dir=tmp_path)
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["status"] == "interrupted" and saved["steps_recorded"] == 121
 
@@ -139,10 +132,10 @@ class SaveRestoreAt:
         pass
 
 
-def test_state_save_and_restore_mid_run_is_bit_identical(monkeypatch):
+def test_state_save_and_restore_mid_run_is_bit_identical():
     reference = run_scenario(LQG)
     probe = SaveRestoreAt(200)
-    result = run_with_observer(monkeypatch, probe)
+    result = run_with_observer(probe)
     assert probe.done and result.status == "ok"
     for name in reference.signals:
         assert np.array_equal(result.signals[name], reference.signals[name]), name

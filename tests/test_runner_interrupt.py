@@ -23,7 +23,6 @@ import tomllib
 import pytest
 
 from pendubot import ROOT
-from pendubot.master import Master
 from pendubot.runner import apply_design, run_scenario
 from pendubot.scenario import load_scenario
 
@@ -165,47 +164,41 @@ class AtStep:
         pass
 
 
-def run_with(monkeypatch, observer, **kw):
-    original = Master.__init__
-
-    def patched(self, scenario, observers=(), **kwargs):
-        original(self, scenario, observers=list(observers) + [observer], **kwargs)
-
-    monkeypatch.setattr(Master, "__init__", patched)
-    return run_scenario(LQG, warn=lambda m: None, **kw)
+def run_with(observer, **kw):
+    return run_scenario(LQG, warn=lambda m: None, observers=[observer], **kw)
 
 
-def test_sigint_only_asks_and_the_run_stops_at_the_next_point(monkeypatch, tmp_path):
+def test_sigint_only_asks_and_the_run_stops_at_the_next_point(tmp_path):
     probe = AtStep(50)
     with pytest.raises(KeyboardInterrupt, match="interrupted"):
-        run_with(monkeypatch, probe, out_dir=tmp_path)
+        run_with(probe, out_dir=tmp_path)
     assert probe.handler is not signal.default_int_handler   # during the run: the recording handler
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # afterwards: the previous one
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["status"] == "interrupted" and saved["steps_recorded"] == 52   # points 0..50, then 51
 
 
-def test_previous_handler_is_back_after_a_failure(monkeypatch):
-    result = run_with(monkeypatch, AtStep(20, then=RuntimeError("observer bug")))
+def test_previous_handler_is_back_after_a_failure():
+    result = run_with(AtStep(20, then=RuntimeError("observer bug")))
     assert result.status == "failed"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def test_ignored_sigint_stays_ignored(monkeypatch):
+def test_ignored_sigint_stays_ignored():
     """Sweep workers ignore SIGINT (the parent stops the pool); the runner must not take it over."""
     probe = AtStep(20, then=None)
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        assert run_with(monkeypatch, probe).status == "ok"
+        assert run_with(probe).status == "ok"
         assert probe.handler is signal.SIG_IGN and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, previous)
 
 
-def test_a_run_off_the_main_thread_installs_nothing(monkeypatch):
+def test_a_run_off_the_main_thread_installs_nothing():
     """Signal handlers can only be set in the main thread: a run in another thread keeps today's behaviour."""
     probe, results = AtStep(20, then=None), []
-    thread = threading.Thread(target=lambda: results.append(run_with(monkeypatch, probe)))
+    thread = threading.Thread(target=lambda: results.append(run_with(probe)))
     thread.start()
     thread.join(timeout=120)
     assert results and results[0].status == "ok"
