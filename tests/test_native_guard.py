@@ -175,3 +175,70 @@ def test_errors_reach_the_host_with_logging_off(open_fmu):
     mark = len(fmu.messages)
     assert fmu.do_step(0.0, 0.01) == 3  # still refused for m1; the warnings of a logging instance are not sent
     assert all(status == "error" for status, _ in fmu.messages[mark:])
+
+
+# ---- after fmi2Fatal --------------------------------------------------------------------------------------------
+
+BROKEN_SLAVE = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class Broken(Fmi2Slave):
+    """A slave whose doStep raises: pythonfmu answers fmi2Fatal and releases its Python objects."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x = 0.0
+        self.register_variable(Real("x", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        raise RuntimeError("broken on purpose")
+'''
+
+AFTER_FATAL = '''
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
+from fmpy.fmi1 import FMICallException
+
+path = sys.argv[1]
+description = read_model_description(path)
+slave = FMU2Slave(guid=description.guid, unzipDirectory=extract(path), modelIdentifier="Broken", instanceName="b")
+slave.instantiate()
+slave.setupExperiment(startTime=0.0)
+slave.enterInitializationMode()
+slave.exitInitializationMode()
+
+
+def status(call, *args):
+    try:
+        call(*args)
+        return 0
+    except FMICallException as exc:
+        return exc.status
+
+
+c, vr, value = slave.component, (fmi2ValueReference * 1)(0), (fmi2Real * 1)()
+print("doStep", status(slave.fmi2DoStep, c, 0.0, 0.01, 1))
+print("doStep again", status(slave.fmi2DoStep, c, 0.0, 0.01, 1))
+print("getReal", status(slave.fmi2GetReal, c, vr, 1, value))
+print("terminate", status(slave.fmi2Terminate, c))
+slave.freeInstance()
+print("freed")
+'''
+
+
+def test_after_a_fatal_every_call_is_refused_and_free_is_safe(tmp_path):
+    # pythonfmu releases its Python objects on fmi2Fatal but keeps pointing at them: before the guard the next
+    # call crashed the host (SIGSEGV)
+    from pendubot.build import FmuBuilder
+    from pendubot.native_proxy import install_proxy
+    script = tmp_path / "broken.py"
+    script.write_text(BROKEN_SLAVE)
+    fmu = install_proxy(FmuBuilder.build_FMU(script, dest=tmp_path))
+    run = subprocess.run([sys.executable, "-c", AFTER_FATAL, str(fmu)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, f"exit {run.returncode}\n{run.stdout}\n{run.stderr[-3000:]}"
+    printed = [line for line in run.stdout.splitlines()  # between fmpy's printed log messages
+               if line.split(" ")[0] in ("doStep", "getReal", "terminate", "freed")]
+    assert printed == ["doStep 4", "doStep again 3", "getReal 3", "terminate 3", "freed"], run.stdout
+    assert "RuntimeError('broken on purpose')" in run.stdout and "failed fatally" in run.stdout
