@@ -74,8 +74,8 @@ typedef struct State {
     struct State *next;
     Instance *owner;
     fmi2FMUstate inner;               /* pythonfmu's state (a Python object) */
-    int phase;
-    double last_time;
+    int phase;                        /* the guard's part of the state */
+    double start_time, last_time;
 } State;
 
 static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -377,22 +377,28 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
              "UTF-8", in->name, i);
     char **copy = n ? calloc(n, sizeof *copy) : NULL;
     NEED(n == 0 || copy, "%s: out of memory", in->name);
-    fmi2Status status = fmi2OK;
-    for (size_t i = 0; i < n; i++) {
-        int known = 0;
-        for (size_t k = 0; k < sizeof KNOWN_CATEGORIES / sizeof *KNOWN_CATEGORIES; k++)
-            known |= strcmp(categories[i], KNOWN_CATEGORIES[k]) == 0;
-        if (!known)
-            status = refuse(in, fmi2Warning, "%s: unknown log category \"%.100s\"; the categories are "
-                            "logStatusWarning, logStatusDiscard, logStatusError, logStatusFatal, logAll", in->name,
-                            categories[i]);
-        copy[i] = strdup(categories[i]);
-    }
+    for (size_t i = 0; i < n; i++) copy[i] = strdup(categories[i]);
+    /* an unknown name is a warning, sent if the settings before or after this call let warnings through */
+    int warn = wanted(in, fmi2Warning, "logStatusWarning");
     for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
     free(in->categories);
     in->categories = copy;
     in->n_categories = n;
     in->logging_on = on != 0;
+    warn |= wanted(in, fmi2Warning, "logStatusWarning");
+    fmi2Status status = fmi2OK;
+    for (size_t i = 0; i < n; i++) {
+        int known = 0;
+        char text[256];
+        for (size_t k = 0; k < sizeof KNOWN_CATEGORIES / sizeof *KNOWN_CATEGORIES; k++)
+            known |= strcmp(categories[i], KNOWN_CATEGORIES[k]) == 0;
+        if (known) continue;
+        status = fmi2Warning;
+        snprintf(text, sizeof text, "%s: unknown log category \"%.100s\"; the categories are logStatusWarning, "
+                 "logStatusDiscard, logStatusError, logStatusFatal, logAll", in->name, categories[i]);
+        if (warn)
+            in->host.logger(in->host.componentEnvironment, in->name, fmi2Warning, "logStatusWarning", "%s", text);
+    }
     return status;
 }
 
@@ -498,22 +504,25 @@ EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], 
 
 /* ---- FMU states: pythonfmu's Python objects behind handles this library registers ---- */
 
-static fmi2Status add_state(Instance *in, fmi2FMUstate inner, int phase, double last_time, fmi2FMUstate *out)
+static fmi2Status add_state(Instance *in, State saved, fmi2FMUstate *out)
 {
     State *existing = *out ? find_state(*out) : NULL;
     if (existing) {  /* FMI: overwrite the state given */
         pythonfmu.fmi2FreeFMUstate(in->inner, &existing->inner);
-        existing->inner = inner;
-        existing->phase = phase;
-        existing->last_time = last_time;
+        existing->inner = saved.inner;
+        existing->phase = saved.phase;
+        existing->start_time = saved.start_time;
+        existing->last_time = saved.last_time;
         return fmi2OK;
     }
     State *st = calloc(1, sizeof *st);
     if (!st) {
-        pythonfmu.fmi2FreeFMUstate(in->inner, &inner);
+        pythonfmu.fmi2FreeFMUstate(in->inner, &saved.inner);
         return refuse(in, fmi2Error, "%s: out of memory for an FMU state", in->name);
     }
-    *st = (State){NULL, in, inner, phase, last_time};
+    *st = saved;
+    st->next = NULL;
+    st->owner = in;
     pthread_mutex_lock(&registry_lock);
     st->next = states;
     states = st;
@@ -552,7 +561,8 @@ EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
         if (status != fmi2Fatal && inner) pythonfmu.fmi2FreeFMUstate(in->inner, &inner);
         return status;
     }
-    fmi2Status added = add_state(in, inner, in->phase, in->last_time, s);
+    fmi2Status added = add_state(in, (State){.inner = inner, .phase = in->phase, .start_time = in->start_time,
+                                             .last_time = in->last_time}, s);
     return added > status ? added : status;
 }
 
@@ -564,6 +574,7 @@ EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
     fmi2Status status = finish(in, pythonfmu.fmi2SetFMUstate(in->inner, st->inner));
     if (status <= fmi2Warning) {
         in->phase = st->phase;
+        in->start_time = st->start_time;
         in->last_time = st->last_time;
     }
     return status;
@@ -589,7 +600,8 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
  * of the state, and a checksum over both parts, so that bytes of another FMU, truncated or altered bytes are
  * refused here, with a message, before Python parses them. */
 #define STATE_MAGIC "PDBTST01"
-enum { MAGIC_AT = 0, GUID_AT = 8, PHASE_AT = 48, TIME_AT = 56, LENGTH_AT = 64, CHECKSUM_AT = 72, HEADER_SIZE = 80 };
+enum { MAGIC_AT = 0, GUID_AT = 8, PHASE_AT = 48, TIME_AT = 56, START_AT = 64, LENGTH_AT = 72, CHECKSUM_AT = 80,
+       HEADER_SIZE = 88 };
 
 static uint64_t fnv1a(const unsigned char *bytes, size_t n, uint64_t hash)
 {
@@ -639,6 +651,7 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byt
     uint64_t length = n;
     memcpy(header + PHASE_AT, &phase, sizeof phase);
     memcpy(header + TIME_AT, &st->last_time, sizeof st->last_time);
+    memcpy(header + START_AT, &st->start_time, sizeof st->start_time);
     memcpy(header + LENGTH_AT, &length, sizeof length);
     status = finish(in, pythonfmu.fmi2SerializeFMUstate(in->inner, st->inner, bytes + HEADER_SIZE, n));
     if (status > fmi2Warning) return status;
@@ -661,9 +674,10 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[
          "(GUID %.40s, this one is %s)", in->name, valid_utf8(guid) ? guid : "?", in->guid);
     uint32_t phase;
     uint64_t length, checksum;
-    double last_time;
+    double last_time, start_time;
     memcpy(&phase, header + PHASE_AT, sizeof phase);
     memcpy(&last_time, header + TIME_AT, sizeof last_time);
+    memcpy(&start_time, header + START_AT, sizeof start_time);
     memcpy(&length, header + LENGTH_AT, sizeof length);
     memcpy(&checksum, header + CHECKSUM_AT, sizeof checksum);
     NEED(length == size - HEADER_SIZE, "%s: fmi2DeSerializeFMUstate with %zu bytes; the state written had %llu",
@@ -675,7 +689,8 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[
     fmi2Status status = finish(in, pythonfmu.fmi2DeSerializeFMUstate(in->inner, bytes + HEADER_SIZE, length,
                                                                      &inner));
     if (status > fmi2Warning) return status;
-    fmi2Status added = add_state(in, inner, (int)phase, last_time, s);
+    fmi2Status added = add_state(in, (State){.inner = inner, .phase = (int)phase, .start_time = start_time,
+                                             .last_time = last_time}, s);
     return added > status ? added : status;
 }
 

@@ -76,9 +76,9 @@ static const char *file_uri_path(const char *uri, char *why, size_t why_size)
         const char *authority = rest + 2, *end = strchr(authority, '/');
         size_t length = end ? (size_t)(end - authority) : strlen(authority);
         if (!(length == 0 || (length == 9 && strncasecmp(authority, "localhost", 9) == 0))) {
+            int shown = length > 200 ? 200 : (int)length;
             snprintf(why, why_size, "the resource location \"%.200s\" names the host \"%.*s\"; only local "
-                     "folders can be loaded (file:///path or file://localhost/path)", uri, (int)(length > 200 ? 200 : length),
-                     authority);
+                     "folders can be loaded (file:///path or file://localhost/path)", uri, shown, authority);
             return NULL;
         }
         rest = end;
