@@ -1,5 +1,6 @@
 """Shared fixtures. FMUs are always built into pytest's temporary folders, never into fmus/."""
 import shutil
+import signal
 import zipfile
 
 import pytest
@@ -66,3 +67,17 @@ def unzip_fmu(fmu, dest):
 def unzip():
     """unzip_fmu as a fixture."""
     return unzip_fmu
+
+
+def _sigint_default():
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture
+def sigint_as_in_a_terminal():
+    """Ctrl-C as an interactive user has it, also where the test run itself ignores SIGINT (a background job):
+    Python's KeyboardInterrupt handler in this process for the test; returns a preexec_fn that gives a child
+    process the default disposition (Python then installs its handler there too)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield _sigint_default
+    signal.signal(signal.SIGINT, previous)

@@ -51,7 +51,7 @@ def test_keyboard_interrupt_writes_then_propagates(tmp_path):
     assert saved["status"] == "interrupted" and saved["steps_recorded"] == 121
 
 
-def test_real_sigint_in_a_subprocess(tmp_path):
+def test_real_sigint_in_a_subprocess(tmp_path, sigint_as_in_a_terminal):
     """A real SIGINT (sent by the process to itself at step 100) ends `pendubot run` with exit code 130 after
     writing what it had."""
     script = textwrap.dedent(f"""
@@ -69,7 +69,8 @@ def test_real_sigint_in_a_subprocess(tmp_path):
         from pendubot.cli import main
         sys.exit(main(["run", {str(LQG)!r}, "--out", {str(tmp_path)!r}]))
     """)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          preexec_fn=sigint_as_in_a_terminal)
     assert proc.returncode == 130, proc.stderr
     assert "interrupted" in proc.stderr
     saved = json.loads((tmp_path / "metrics.json").read_text())

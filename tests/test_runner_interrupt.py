@@ -61,13 +61,20 @@ def long_lqg(tmp_path):
     return path
 
 
-def interrupt_once(scenario, out, delay_s, timeout_s=60.0):
+@pytest.fixture(autouse=True)
+def _sigint(sigint_as_in_a_terminal):
+    """Every test here starts from Python's own SIGINT handler, whatever the test run inherited."""
+    return sigint_as_in_a_terminal
+
+
+def interrupt_once(scenario, out, delay_s, preexec_fn, timeout_s=60.0):
     """Start `pendubot run` on a pseudo-terminal (so that it draws its progress line), wait for a progress line
     of at least 1 percent (the master is stepping), wait delay_s more, send SIGINT; return (exit code, output)."""
     import pty
     master_fd, slave_fd = pty.openpty()
     proc = subprocess.Popen([sys.executable, "-m", "pendubot.cli", "run", str(scenario), "--out", str(out)],
-                            stdin=subprocess.DEVNULL, stdout=slave_fd, stderr=slave_fd, cwd=ROOT)
+                            stdin=subprocess.DEVNULL, stdout=slave_fd, stderr=slave_fd, cwd=ROOT,
+                            preexec_fn=preexec_fn)
     os.close(slave_fd)
     chunks, sent, ready_at = [], False, None
     deadline = time.monotonic() + timeout_s
@@ -127,12 +134,12 @@ def check(out, code, output):
 
 
 @pytest.mark.skipif(os.name != "posix", reason="needs POSIX signals and a pseudo-terminal")
-def test_sigint_from_outside_keeps_the_data_every_time(tmp_path):
+def test_sigint_from_outside_keeps_the_data_every_time(tmp_path, _sigint):
     scenario = long_lqg(tmp_path)
     failures = []
     for i in range(TRIES):
         out = tmp_path / f"try{i:02d}"
-        code, output = interrupt_once(scenario, out, delay_s=random.uniform(0.0, 0.3))
+        code, output = interrupt_once(scenario, out, random.uniform(0.0, 0.3), _sigint)
         problem = check(out, code, output)
         if problem:
             failures.append(f"try {i}: {problem}")
