@@ -13,16 +13,24 @@ Output forms: "filter" gives x(k|k) (depends on y_k); "predictor" gives x(k|k-1)
 covariance(form) gives the error covariance of that estimate: P(k|k) or P(k|k-1).
 """
 import math
-from operator import mul
 
 C_SELECT = ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
 FORMS = ("filter", "predictor")
 GAIN_MODES = ("steady", "time_varying")
 
 
+def dot(a, b):
+    """Sum of products, added left to right from 0.0: the same bits on every Python (sum() of floats is
+    compensated since Python 3.12, so its last bits depend on the interpreter version)."""
+    total = 0.0
+    for x, y in zip(a, b):
+        total += x * y
+    return total
+
+
 def matmul(a, b):
     bt = tuple(zip(*b))
-    return [[sum(map(mul, row, col)) for col in bt] for row in a]
+    return [[dot(row, col) for col in bt] for row in a]
 
 
 def transpose(a):
@@ -48,7 +56,7 @@ def is_positive_definite(a):
     low = [[0.0] * n for _ in range(n)]
     for i in range(n):
         for j in range(i + 1):
-            s = a[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
+            s = a[i][j] - dot(low[i][:j], low[j][:j])
             if i == j:
                 if not s > 0.0:
                     return False
@@ -149,7 +157,7 @@ class DiscreteKalmanFilter:
         """Use y_k and u_k, advance to x(k+1|k), P(k+1|k)."""
         x_post = self.a_posteriori(y)
         P_post = self._posterior_covariance()
-        self.x = [sum(a * x for a, x in zip(row, x_post)) + b[0] * u for row, b in zip(self.Ad, self.Bd)]
+        self.x = [dot(row, x_post) + b[0] * u for row, b in zip(self.Ad, self.Bd)]
         self.P = matadd(matmul(matmul(self.Ad, P_post), transpose(self.Ad)), self.Qn)
 
     def get_state(self):

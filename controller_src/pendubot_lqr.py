@@ -17,5 +17,14 @@ def saturate(value, limit):
     return max(-limit, min(limit, value))
 
 
+def dot(a, b):
+    """Sum of products, added left to right from 0.0: the same bits on every Python (sum() of floats is
+    compensated since Python 3.12, so its last bits depend on the interpreter version)."""
+    total = 0.0
+    for x, y in zip(a, b):
+        total += x * y
+    return total
+
+
 def lqr_torque(K, x_dev, tau_max):
-    return saturate(-sum(k * x for k, x in zip(K, x_dev)), tau_max)
+    return saturate(-dot(K, x_dev), tau_max)

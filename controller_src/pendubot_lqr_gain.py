@@ -36,7 +36,7 @@ class LqrGain(Fmi2Slave):
 
     def _torque(self):
         x = lqr.deviation(self.q1, self.q2, self.qd1, self.qd2, self.q1_op, self.q2_op)
-        if math.isnan(sum(k * v for k, v in zip(self._gains(), x))):
+        if math.isnan(lqr.dot(self._gains(), x)):
             return math.nan  # a NaN input must not come out as a finite torque (saturate maps NaN to +tau_max)
         return lqr.lqr_torque(self._gains(), x, self.tau_max)
 

@@ -16,6 +16,7 @@ import pytest
 
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as defaults
+from controller_src import pendubot_lqr as lqr
 from pendubot import design
 
 C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
@@ -222,3 +223,12 @@ def test_covariance_problems_semidefinite():
     assert len(msg) == 1 and "positive semidefinite" in msg[0]
     msg = kf.covariance_problems("Qn", tolist(psd - 1e-6 * np.eye(4)), allow_semidefinite=True)
     assert len(msg) == 1
+
+
+@pytest.mark.parametrize("dot", [kf.dot, lqr.dot], ids=["kalman", "lqr"])
+def test_products_are_added_left_to_right_on_every_python(dot):
+    # Python 3.12 made sum() of floats compensated (sum([1e16, 1.0, -1e16]) is 1.0 there, 0.0 before), which moved
+    # the last bits of the filter and the LQR torque with the host's Python. The FMUs' modules add left to right
+    # from 0.0, as Python 3.11's sum() did, so every host gives the same bits (and the FMUs build byte-identical).
+    assert dot([1e16, 1.0, -1e16], [1.0, 1.0, 1.0]) == 0.0
+    assert math.copysign(1.0, dot([-0.0, -0.0], [1.0, 1.0])) == 1.0  # 0.0 + -0.0 + -0.0, as 3.11's sum()
