@@ -45,7 +45,9 @@ MAX_INSIDE = 0.15    # ... and at most this for a mis-told one (a few transient 
 # so the fraction of steps inside scatters much more around its expected 0.95; the time average is the sharp test.
 MIN_INSIDE_1DOF = 0.75
 PAPER = design.paper_design()
-AD, BD, K = PAPER["Ad"], PAPER["Bd"], PAPER["K"]
+# the simulated plant is the FMU's default model (generated from the design once and committed): recomputed here,
+# another scipy would move its last bits, and the FMU's outputs are compared bit for bit with the plain module's
+AD, BD, K = np.array(kd.AD), np.array(kd.BD), PAPER["K"]
 STATE = ("q1", "qd1", "q2", "qd2")
 VARIANCES = tuple(f"var_{name}" for name in STATE)
 Q_OP = (math.pi / 2, 0.0)  # the estimator's default operating point (q1_op, q2_op)
@@ -217,10 +219,10 @@ def run_fmu(path, unzip_dir, form, gain_mode, X, Y, U):
 
 
 def test_default_model_is_the_design_model():
-    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design) are the simulated plant's;
+    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design) are the design's,
     # recomputed here by the installed scipy, whose last bits vary between versions and CPUs: 1e-12 relative
-    np.testing.assert_allclose(np.array(kd.AD), AD, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(np.array(kd.BD), BD, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(AD, PAPER["Ad"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(BD, PAPER["Bd"], rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("case", FMU_CASES)
