@@ -1,14 +1,18 @@
 # One-line set-up on a fresh machine: `make run` (the paper's LQG scenario with its plots) and `make test`.
+# Both install the locked dependency set (requirements.lock) into $(VENV), then this package without deps.
 PY ?= python3
-VENV := .venv
+VENV ?= .venv
 BIN := $(VENV)/bin
+LOCK := requirements.lock
+UV := uv==0.13.15
 
-.PHONY: run test build install
+.PHONY: run test build install lock
 
-$(BIN)/pendubot: pyproject.toml
+$(BIN)/pendubot: pyproject.toml $(LOCK)
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[test]"
+	$(BIN)/pip install -q --require-hashes -r $(LOCK)
+	$(BIN)/pip install -q --no-deps -e .
 	touch $@
 
 install: $(BIN)/pendubot
@@ -21,3 +25,10 @@ test: install
 
 build: install
 	$(BIN)/pendubot build
+
+# Regenerate requirements.lock from the ranges in pyproject.toml: one resolution for Python 3.11 to 3.13
+# (the fewest versions across them), with hashes.
+lock: install
+	$(BIN)/pip install -q $(UV)
+	$(BIN)/uv pip compile pyproject.toml --extra test --universal --python-version 3.11 --fork-strategy fewest \
+	    --generate-hashes -o $(LOCK)
