@@ -175,14 +175,20 @@ def test_discrete_observer_poles_mirror_unstable_poles(model):
 
 def test_kalman_defaults_values():
     # reference: paper_design() and the paper's Qn, Rn-for-L; the defaults the KalmanEstimator FMU starts from.
-    # Numeric (1e-12), not text, comparison: another LAPACK may change the last printed digit.
+    # Written to design.DEFAULTS_DIGITS (12) significant digits: equal to 1e-11 relative (rounding, 0.5e-11 at most).
     from controller_src import pendubot_kalman_defaults as kd
     d = design.paper_design()
     stale = "controller_src/pendubot_kalman_defaults.py is stale: run `pendubot design --write-defaults`, then `pendubot build`"
-    np.testing.assert_allclose(kd.AD, d["Ad"], rtol=0, atol=1e-12, err_msg=stale)
-    np.testing.assert_allclose(kd.BD, d["Bd"], rtol=0, atol=1e-12, err_msg=stale)
-    np.testing.assert_allclose(kd.M, d["M"], rtol=0, atol=1e-12, err_msg=stale)
-    np.testing.assert_allclose(kd.P0, (d["P"] + d["P"].T) / 2, rtol=0, atol=1e-12, err_msg=stale)
+    np.testing.assert_allclose(kd.AD, d["Ad"], rtol=1e-11, atol=1e-15, err_msg=stale)
+    np.testing.assert_allclose(kd.BD, d["Bd"], rtol=1e-11, atol=1e-15, err_msg=stale)
+    np.testing.assert_allclose(kd.M, d["M"], rtol=1e-11, atol=1e-15, err_msg=stale)
+    np.testing.assert_allclose(kd.P0, (d["P"] + d["P"].T) / 2, rtol=1e-11, atol=1e-15, err_msg=stale)
     assert np.array_equal(np.array(kd.P0), np.array(kd.P0).T), "P0 not exactly symmetric"
     assert np.array_equal(kd.QN, QN) and np.array_equal(kd.RN, RN_FOR_L) and kd.TS_S == 0.01
     np.testing.assert_allclose(d["K"], PAPER_K, rtol=5e-5)
+
+
+def test_committed_kalman_defaults_are_what_this_install_generates():
+    # written to DEFAULTS_DIGITS significant digits, so scipy's version and the CPU do not show in the file (nor in
+    # the KalmanEstimator FMU built from it): `pendubot design --write-defaults` gives the same bytes everywhere
+    assert (ROOT / design.KALMAN_DEFAULTS_PATH).read_text() == design.kalman_defaults_source()

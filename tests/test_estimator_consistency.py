@@ -219,10 +219,10 @@ def run_fmu(path, unzip_dir, form, gain_mode, X, Y, U):
 
 
 def test_default_model_is_the_design_model():
-    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design) are the design's,
-    # recomputed here by the installed scipy, whose last bits vary between versions and CPUs: 1e-12 relative
-    np.testing.assert_allclose(AD, PAPER["Ad"], rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(BD, PAPER["Bd"], rtol=1e-12, atol=1e-15)
+    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design to 12 significant digits)
+    # are the design's, recomputed here by the installed scipy: equal to 1e-11 relative (the rounding)
+    np.testing.assert_allclose(AD, PAPER["Ad"], rtol=1e-11, atol=1e-15)
+    np.testing.assert_allclose(BD, PAPER["Bd"], rtol=1e-11, atol=1e-15)
 
 
 @pytest.mark.parametrize("case", FMU_CASES)

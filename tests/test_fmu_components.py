@@ -294,8 +294,8 @@ def test_kalman_output_dependence_on_the_current_measurement(open_fmu, form):
 
 def test_kalman_time_varying_from_steady_covariance_equals_steady_mode(open_fmu):
     # kd.P0 is the steady a-priori covariance and kd.M the steady gain from the same design (pendubot design),
-    # so the time-varying filter started at kd.P0 stays at the steady gain: both modes agree to 1e-11 (observed
-    # 1.3e-13 with the committed defaults)
+    # so the time-varying filter started at kd.P0 stays at the steady gain. Both are written to 12 significant
+    # digits, so they agree to 5e-12 relative, and over 100 steps the two modes to 1e-9 (observed 2.0e-10)
     runs = {}
     for gain_mode in (0, 1):
         fmu = open_fmu("KalmanEstimator")
@@ -307,7 +307,7 @@ def test_kalman_time_varying_from_steady_covariance_equals_steady_mode(open_fmu)
             out.append(fmu.get(*KALMAN_OUTPUTS))
             assert fmu.step(STEP_S)
         runs[gain_mode] = np.array(out)
-    assert np.abs(runs[0] - runs[1]).max() < 1e-11
+    assert np.abs(runs[0] - runs[1]).max() < 1e-9
 
 
 LQR_INPUTS = ("q1", "q2", "qd1", "qd2")
