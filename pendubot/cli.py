@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot import FMU_DIR, ROOT
+from pendubot import FMU_DIR, ROOT, __version__
 
 
 def cmd_build(args):
@@ -77,7 +77,8 @@ def cmd_paper(args):
     files = plots.paper_figures(results["lqr_noisy"], results["lqg"], out)
     table = {name: {"label": label, "status": results[name].status, **results[name].metrics}
              for name, label in PAPER_RUNS}
-    write_json(out / "metrics_table.json", table)
+    from pendubot.provenance import provenance
+    write_json(out / "metrics_table.json", {"runs": table, "provenance": provenance()})
     print(f"\n{'metric':22s}" + "".join(f"{n:>24s}" for n, _ in PAPER_RUNS))
     for key in TABLE_METRICS:
         print(f"{key:22s}" + "".join(f"{float(table[n].get(key, float('nan'))):24.4g}" for n, _ in PAPER_RUNS))
@@ -101,6 +102,7 @@ def cmd_list(args):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="pendubot", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"pendubot {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("build", help="rebuild fmus/*.fmu from plant_src/ and controller_src/")
     p.add_argument("--out", default=str(FMU_DIR), help="destination folder (default: fmus/)")

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.atomic import replacing
+from pendubot.provenance import provenance
 from pendubot.master import Master, SimulationError, TimedEvents
 from pendubot.scenario import Scenario, load_scenario
 
@@ -292,7 +293,7 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
             write_json(out / "metrics.json", {"scenario": str(scenario.path), "title": scenario.title,
                                               "mode": scenario.mode, "status": status, "error": error,
                                               "steps_recorded": len(time), "wall_s": wall,
-                                              "metrics": result.metrics})
+                                              "metrics": result.metrics, "provenance": provenance()})
             result.files = [out / "timeseries.csv", out / "metrics.json"]
     late = interrupt.requests and status != "interrupted"   # Ctrl-C once no point was left: the run ended alone
     if plot and out_dir is not None and len(time) and not late:

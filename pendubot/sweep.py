@@ -82,6 +82,7 @@ from pathlib import Path
 
 from pendubot import ROOT
 from pendubot.atomic import replacing
+from pendubot.provenance import provenance
 from pendubot.scenario import DESIGN_KEYS, ScenarioError, load_scenario, read_toml, scenario_from_dict
 
 SWEEP_KEYS = {"title", "description", "base", "seed", "timeout_s", "timeseries", "combine", "experiment", "axes",
@@ -1196,7 +1197,8 @@ def consolidate(out_dir, sweep, specs):
                                                          or k.startswith("design."))}
             row.update(spec.inputs())
             ordered.append(row)
-    meta = {"pendubot.sweep": json.dumps(sweep.meta()), "pendubot.runs_total": str(len(specs))}
+    meta = {"pendubot.sweep": json.dumps(sweep.meta()), "pendubot.runs_total": str(len(specs)),
+            "pendubot.provenance": json.dumps(provenance())}
     table = rows_to_table(ordered, metadata={k.encode(): v.encode() for k, v in meta.items()})
     _write_parquet_atomic(table, out / "results.parquet")
     parts = sorted((out / "parts").glob("*.parquet"))
@@ -1425,7 +1427,8 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
 def _write_manifest(out, sweep, specs):
     manifest = {"sweep_file": str(sweep.path), "sweep_sha256": hashlib.sha256(sweep.text.encode()).hexdigest(),
                 "bases": {name: str(path) for name, (_, path) in zip(sweep.base_names, sweep.bases)},
-                "runs": len(specs), "meta": sweep.meta(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                "runs": len(specs), "meta": sweep.meta(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "provenance": provenance()}
     with replacing(out / "sweep.json") as tmp:
         tmp.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
 

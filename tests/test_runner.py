@@ -3,13 +3,17 @@
 References: an independent sampled-data simulation written here (scipy solve_ivp, rtol 1e-12, on the
 plain right-hand side; LQR law evaluated at each 0.01 s sample and held), not the FMUs.
 """
+import json
 import math
+import platform
 import textwrap
 
 import numpy as np
 import pytest
+import scipy
 from scipy.integrate import solve_ivp
 
+import pendubot
 from pendubot import FMU_DIR, ROOT
 from pendubot.design import lqr_gain, linear_model
 from pendubot.runner import run_scenario
@@ -74,6 +78,11 @@ def test_metrics_and_files_written(tmp_path):
     assert m["integral_u2"] == pytest.approx(np.sum(u[:-1] ** 2) * H, rel=1e-12)
     for name in ("states.png", "estimate_q1.png", "control.png", "metrics.json"):
         assert (tmp_path / name).stat().st_size > 1000
+    # what made the result: reference, this process's own versions
+    made_by = json.loads((tmp_path / "metrics.json").read_text())["provenance"]
+    assert made_by["pendubot"] == pendubot.__version__ and made_by["python"] == platform.python_version()
+    assert made_by["libraries"]["numpy"] == np.__version__ and made_by["libraries"]["scipy"] == scipy.__version__
+    assert made_by["git_commit"] is None or len(made_by["git_commit"]) == 40
 
 
 def test_lqg_control_is_smoother_than_lqr_on_noisy_states():

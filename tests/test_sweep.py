@@ -237,8 +237,11 @@ def test_interrupted_sweep_resumes_without_redoing_finished_runs(tmp_path):
     assert len(list((out / "parts").glob("*.parquet"))) == 1   # compacted
     again = sw.run_sweep(path, out_dir=out, workers=0, resume=True, progress=False, plots=False)
     assert again.runs_done_now == 0 and DETERMINISTIC(again.table).equals(DETERMINISTIC(done.table))
-    meta = json.loads(pq.read_table(out / "results.parquet").schema.metadata[b"pendubot.sweep"])
+    metadata = pq.read_table(out / "results.parquet").schema.metadata
+    meta = json.loads(metadata[b"pendubot.sweep"])
     assert meta["bases"] == ["lqr_noisy", "lqg"] and meta["axes"][0]["name"] == "noise_variance"
+    made_by = json.loads(metadata[b"pendubot.provenance"])
+    assert made_by == json.loads((out / "sweep.json").read_text())["provenance"] and made_by["python"]
 
 
 @pytest.fixture(scope="module")
