@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot import FMU_DIR, ROOT, __version__
+from pendubot import DATA_ROOT, FMU_DIR, ROOT, SCENARIO_DIR, __version__
 
 
 def cmd_build(args):
@@ -26,7 +26,6 @@ def cmd_design(args):
         print("wrote", design.write_kalman_defaults(ROOT))
 
 
-SCENARIO_DIR = ROOT / "scenarios"
 PAPER_RUNS = (("lqr_nominal", "LQR, no noise"), ("lqr_noisy", "LQR, noisy states (no filter)"),
               ("lqg", "LQG (Kalman + LQR)"), ("lqg_torque_disturbance", "LQG + torque disturbance"))
 TABLE_METRICS = ("balanced", "max_abs_q1", "rms_state", "rms_estimation_error", "rms_u", "max_abs_u",
@@ -97,7 +96,7 @@ def cmd_list(args):
     import tomllib
     for path in sorted(SCENARIO_DIR.glob("*.toml")) + sorted(SCENARIO_DIR.glob("sweeps/*.toml")):
         data = tomllib.loads(path.read_text())
-        print(f"{path.relative_to(ROOT)}: {data.get('title', '')}")
+        print(f"{path.relative_to(DATA_ROOT)}: {data.get('title', '')}")
 
 
 def main(argv=None):

@@ -80,7 +80,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pendubot import ROOT
+from pendubot import DATA_ROOT
 from pendubot.atomic import replacing
 from pendubot.provenance import provenance
 from pendubot.scenario import DESIGN_KEYS, ScenarioError, load_scenario, read_toml, scenario_from_dict
@@ -662,14 +662,14 @@ def _draw(sweep, dist, nominal, rng):
 
 def _base_ref(path):
     try:
-        return ("root", path.resolve().relative_to(ROOT).as_posix())
+        return ("root", path.resolve().relative_to(DATA_ROOT).as_posix())
     except ValueError:
         return ("abs", str(path.resolve()))
 
 
 def _resolve_base(ref):
     kind, text = ref
-    return (ROOT / text) if kind == "root" else Path(text)
+    return (DATA_ROOT / text) if kind == "root" else Path(text)
 
 
 def _row_value(v):
@@ -1025,7 +1025,7 @@ class DaskExecutor:
                 pkg = importlib.import_module("pendubot")
             except Exception as exc:
                 return {"error": f"cannot import pendubot ({exc!r})"}
-            missing = [t for k, t in refs if not ((pkg.ROOT / t) if k == "root" else P(t)).is_file()]
+            missing = [t for k, t in refs if not ((pkg.DATA_ROOT / t) if k == "root" else P(t)).is_file()]
             return {"version": pkg.__version__, "missing": missing}
 
         try:
