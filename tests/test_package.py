@@ -40,7 +40,8 @@ def _installed_pendubot(site, args, cwd):
     # come after the installed package on PYTHONPATH
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), sysconfig.get_paths()["purelib"],
                                                       sysconfig.get_paths()["platlib"]]))
-    code = "import sys, pendubot, pendubot.cli; print('from', pendubot.__file__); sys.exit(pendubot.cli.main(sys.argv[1:]))"
+    code = ("import sys, pendubot, pendubot.cli; print('from', pendubot.__file__); "
+            "sys.exit(pendubot.cli.main(sys.argv[1:]))")
     return subprocess.run([sys.executable, "-S", "-c", code, *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=300)
 
