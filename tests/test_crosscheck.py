@@ -20,8 +20,8 @@ def repo(built_fmus, tmp_path_factory):
     return root
 
 
-@pytest.mark.parametrize("model", MODELS)
-def test_fmpy_matches_reference_from_plain_modules(repo, model):
+def simulate_and_record(repo, model):
+    """fmpy's result for one FMU with its _in.csv, checked against _ref.csv and written with a `passed` file."""
     d = crosscheck.model_dir(repo, model)
     opts = read_ref_opt_file(str(d / f"{model}_ref.opt"))
     inputs = read_csv(str(d / f"{model}_in.csv"))
@@ -38,9 +38,16 @@ def test_fmpy_matches_reference_from_plain_modules(repo, model):
                              "FMPy", fmpy.__version__, passed=True)
 
 
-def test_vendor_repo_validates(repo):
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_matches_reference_from_plain_modules(repo, model):
+    simulate_and_record(repo, model)
+
+
+def test_vendor_repo_validates(built_fmus, tmp_path):
+    repo = tmp_path / "crosscheck"   # its own folder: no dependence on what other tests wrote, or on their order
+    crosscheck.write_artifacts(repo, {m: built_fmus[m] for m in MODELS})
     for model in MODELS:
         assert (crosscheck.model_dir(repo, model) / f"{model}_in.csv").is_file()
-    # runs after the parametrized tests above (file order), which wrote fmpy's results with `passed` files
+        simulate_and_record(repo, model)
     fmu_count, result_count, problems = validate_repo(str(repo))
     assert (fmu_count, result_count, problems) == (4, 4, [])
