@@ -47,8 +47,6 @@ def _parse_sets(pairs):
 
 def _report(result):
     print(f"{result.scenario.path.name}: {result.status}, {len(result.time)} points, {result.wall_s:.2f} s wall")
-    if result.error:
-        print(f"  error: {result.error}", file=sys.stderr)
     for f in result.files:
         print(f"  wrote {f}")
 

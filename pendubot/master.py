@@ -15,6 +15,8 @@ Extension points in the style of libcosim: observers (on_start, on_step, on_end)
 manipulators change inputs or parameters at given times (see TimedEvents).
 """
 import atexit
+import difflib
+import math
 import shutil
 import tempfile
 from collections import defaultdict
@@ -31,6 +33,33 @@ STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pendi
 
 class SimulationError(RuntimeError):
     """An FMU returned an error: names the FMU, the call, the time and the FMU's own log text."""
+
+
+VALUE_TYPES = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer", "Boolean": "true or false",
+               "String": "a string"}
+
+
+def value_problem(variable, value):
+    """Why `value` cannot be given to `variable` (an fmpy ModelVariable), or None. Integers stay integers: 7.5 for an
+    Integer is refused, not truncated."""
+    kind = variable.type
+    if kind == "Boolean":
+        ok = isinstance(value, bool)
+    elif kind == "String":
+        ok = isinstance(value, str)
+    elif isinstance(value, bool) or not isinstance(value, (int, float)):
+        ok = False
+    else:
+        ok = kind == "Real" or float(value).is_integer()
+    return None if ok else f"{variable.name} is {kind}: give {VALUE_TYPES.get(kind, kind)}, not {value!r}"
+
+
+def implausible(variable, value):
+    """A warning for a value that is possible but probably a mistake, or None."""
+    if getattr(variable, "unit", None) == "rad" and isinstance(value, (int, float)) and abs(value) > 2 * math.pi:
+        return (f"{variable.name} = {value!r} rad is more than one turn (2 pi = 6.283 rad); did you give degrees? "
+                f"{value!r} deg is {math.radians(value):.6g} rad")
+    return None
 
 
 class Instance:
@@ -68,10 +97,12 @@ class Instance:
         try:
             return self.vars[var_name]
         except KeyError:
-            close = [n for n in self.vars if n.lower() == var_name.lower()]
+            close = [n for n in self.vars if n.lower() == var_name.lower()] or difflib.get_close_matches(
+                var_name, list(self.vars), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             msg = (f"component {self.name} ({self.path.name}) has no variable {var_name!r}{hint}; "
-                   f"its inputs: {self.names('input')}, outputs: {self.names('output')}")
+                   f"its inputs: {self.names('input')}, outputs: {self.names('output')}, "
+                   f"parameters: {self.names('parameter')}")
             raise (scenario.error(needle or var_name, msg) if scenario else ScenarioError(msg)) from None
 
     def names(self, causality):
@@ -130,6 +161,14 @@ class Master:
             warn(f"warning: {w}")
 
     # --- static checks: everything that can be wrong in the file is found before anything runs -------------
+    def _check_value(self, sc, component, variable, value):
+        problem = value_problem(variable, value)
+        if problem:
+            raise sc.error(variable.name, f"components.{component}.values.{variable.name}: {problem}")
+        warning = implausible(variable, value)
+        if warning:
+            self.warnings.append(f"components.{component}.values.{warning}")
+
     def _check_and_plan(self):
         sc = self.scenario
         self.connections = []   # (src Instance, src var, dst Instance, dst var, Connection)
@@ -170,6 +209,7 @@ class Master:
                 if (name, var_name) in targets:
                     raise sc.error(var_name, f"components.{name}.values.{var_name}: this input is connected; its "
                                              "value comes from the connection")
+                self._check_value(sc, name, v, comp.values[var_name])
         self.record = [(self.instances[i], self.instances[i].variable(v, sc, f"{i}.{v}")) for i, v in sc.record] or [
             (inst, inst.vars[n]) for inst in self.instances.values() for n in inst.names("output")]
         for inst in self.instances.values():

@@ -17,7 +17,7 @@ import numpy as np
 from pendubot.atomic import replacing
 from pendubot.provenance import provenance
 from pendubot.master import Master, SimulationError, TimedEvents
-from pendubot.scenario import Scenario, load_scenario
+from pendubot.scenario import Scenario, ScenarioError, load_scenario
 
 STATE_NAMES = ("q1", "q2", "qd1", "qd2")
 MEASURED_CHANNELS = {"q1": "y1", "q2": "y2", "qd1": "y3", "qd2": "y4"}  # NoiseSource channel per state
@@ -136,10 +136,24 @@ class Interrupt:
 
 def apply_design(scenario):
     """Compute K, Ad, Bd, M, P0 from the [design] block with python-control and add them as component values.
-    Values given explicitly in [components.*.values] win over designed ones."""
+    Values given explicitly in [components.*.values] win over designed ones. A design that fails (a weight that
+    is not positive definite, a sampling time for which the Riccati equation has no solution) is a ScenarioError
+    naming the file, the line of [design] and the settings."""
     d = scenario.design
     if not d:
         return {}
+    try:
+        return _apply_design(scenario, d)
+    except ScenarioError:
+        raise
+    except Exception as exc:  # python-control, scipy: LinAlgError, ValueError, ControlArgument ...
+        ts = d.get("Ts_s", scenario.step_s)
+        raise scenario.error("[design]", f"the [design] block cannot be computed with Ts_s = {ts:g} s (the "
+                                         f"experiment's step_s unless given) and its weights: "
+                                         f"{type(exc).__name__}: {exc}; check Ts_s, lqr_Q, lqr_R, Qn and Rn") from None
+
+
+def _apply_design(scenario, d):
     from pendubot import design
     from plant_src.pendubot_dynamics import PendubotParameters
     params = PendubotParameters.paper(**d.get("plant", {}))

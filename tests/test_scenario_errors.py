@@ -204,3 +204,68 @@ def test_fmu_error_stops_the_run_and_keeps_the_record(tmp_path, foreign_fmus):
     assert len(result.time) == 51 and result.time[-1] == pytest.approx(0.5)
     from fmpy.util import read_csv
     assert len(read_csv(str(out / "timeseries.csv"))) == 51
+
+
+# --- strict files: unknown keys, types, impossible and implausible values (what each now says) -----------------
+
+def _line_of(msg, tmp_path):
+    line = int(msg.split(", line ")[1].split(":")[0])
+    return (tmp_path / "s.toml").read_text().splitlines()[line - 1]
+
+
+def test_unknown_experiment_key_suggests_and_points_at_its_line(tmp_path):
+    path = write(tmp_path)
+    path.write_text(path.read_text().replace("step_s = 0.01", "step_s = 0.01\nstpe_s = 0.02"))
+    with pytest.raises(ScenarioError, match=r"experiment.stpe_s is unknown \(did you mean") as info:
+        load_scenario(path)
+    assert "stpe_s" in _line_of(str(info.value), tmp_path)
+
+
+def test_unknown_event_and_metrics_keys(tmp_path):
+    check(tmp_path, r"events\[0\].ad is unknown \(did you mean 'add'\?\)",
+          extra='[[events]]\nat_s = 0.1\nvariable = "plant.tau"\nad = 0.1\n')
+    check(tmp_path, r"metrics.torq is unknown \(did you mean 'torque'\?\)", extra='[metrics]\ntorq = "lqr.tau"\n')
+
+
+def test_an_event_after_the_end_is_an_error(tmp_path):
+    msg = check(tmp_path, r"events\[0\].at_s = 0.7 is outside the run \[0, 0.5\) s",
+                extra='[[events]]\nat_s = 0.7\nvariable = "plant.tau"\nadd = 0.1\n')
+    assert "at_s = 0.7" in _line_of(msg, tmp_path)
+
+
+def test_the_line_of_a_key_is_the_one_in_its_table(tmp_path):
+    # step_s appears first in a comment above [experiment]; the error must point at the key inside the table
+    path = write(tmp_path)
+    path.write_text("# step_s is the communication step\n" + path.read_text().replace("step_s = 0.01", "step_s = 0"))
+    with pytest.raises(ScenarioError, match="must be positive") as info:
+        load_scenario(path)
+    assert _line_of(str(info.value), tmp_path).strip() == "step_s = 0"
+
+
+def test_integers_stay_integers(tmp_path):
+    check(tmp_path, "seed is Integer: give an integer, not 7.5",
+          extra='[components.noise.values]\nseed = 7.5\n')
+    check(tmp_path, "substeps is Integer: give an integer, not True",
+          extra='[components.plant.values]\nsubsteps = true\n')
+
+
+def test_a_misspelt_parameter_lists_the_parameters(tmp_path):
+    msg = check(tmp_path, r"has no variable 'm11' \(did you mean 'm1'\?\)",
+                extra='[components.plant.values]\nm11 = 0.1\n')
+    assert "parameters: ['m1', 'm2'" in msg
+
+
+def test_an_angle_in_degrees_is_warned_about(tmp_path):
+    warnings = []
+    Master(load_scenario(write(tmp_path, extra='[components.plant.values]\nq1_0 = 90.5\n')), warn=warnings.append)
+    assert any("q1_0 = 90.5 rad is more than one turn" in w and "did you give degrees?" in w for w in warnings), \
+        warnings
+
+
+def test_a_design_that_cannot_be_computed_names_the_file_and_the_step(tmp_path):
+    path = tmp_path / "d.toml"
+    path.write_text((FMU_DIR.parent / "scenarios" / "lqg.toml").read_text().replace('"../fmus/', f'"{FMU_DIR}/')
+                    .replace("step_s = 0.01", "step_s = 10.0").replace("stop_s = 4.0", "stop_s = 100.0"))
+    with pytest.raises(ScenarioError, match=r"the \[design\] block cannot be computed with Ts_s = 10 s") as info:
+        run_scenario(path, warn=lambda m: None)
+    assert str(path) in str(info.value) and ", line " in str(info.value)

@@ -264,7 +264,8 @@ def test_same_results_with_1_and_2_local_workers_and_a_dask_cluster(tmp_path, da
     dask = sw.run_sweep(path, out_dir=tmp_path / "dask", dask=dask_cluster.scheduler_address, progress=False,
                         plots=False)
     for result in (one, two, dask):
-        assert result.table.num_rows == 8 and set(result.table.column("status").to_pylist()) == {"ok"}
+        failed = [r["error"] for r in result.table.to_pylist() if r["status"] != "ok"]
+        assert result.table.num_rows == 8 and not failed, failed[:2]
     assert DETERMINISTIC(one.table).equals(DETERMINISTIC(two.table))
     assert DETERMINISTIC(one.table).equals(DETERMINISTIC(dask.table))
     assert len(set(two.table.column("worker").to_pylist())) == 2
