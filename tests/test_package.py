@@ -4,6 +4,7 @@ pendubot lists and runs them from any folder (no checkout on the path).
 Reference: the checkout's fmus/ and scenarios/ (what the wheel must carry) and README's command line.
 """
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -18,8 +19,11 @@ from pendubot import ROOT
 def installed(tmp_path_factory):
     """The wheel built from this checkout, installed into a folder of its own; (wheel, that folder)."""
     tmp = tmp_path_factory.mktemp("package")
+    source = tmp / "source"  # setuptools writes build/ and *.egg-info into the tree it builds: a copy, not ROOT
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv*", "build", "results", "cross-check",
+                                                                "*.egg-info", "__pycache__", ".pytest_cache"))
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                            "-w", str(tmp / "wheel"), str(ROOT)], capture_output=True, text=True, timeout=600)
+                            "-w", str(tmp / "wheel"), str(source)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr[-3000:]
     wheel = next((tmp / "wheel").glob("*.whl"))
     install = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q",
