@@ -83,7 +83,8 @@ from pathlib import Path
 from pendubot import DATA_ROOT
 from pendubot.atomic import replacing
 from pendubot.provenance import provenance
-from pendubot.scenario import DESIGN_KEYS, ScenarioError, load_scenario, read_toml, scenario_from_dict
+from pendubot.scenario import (DESIGN_KEYS, ScenarioError, load_scenario, read_toml, scenario_from_dict,
+                               unknown_key_message)
 
 SWEEP_KEYS = {"title", "description", "base", "seed", "timeout_s", "timeseries", "combine", "experiment", "axes",
               "monte_carlo", "report"}
@@ -191,7 +192,7 @@ def load_sweep(path):
         key = sorted(unknown)[0]
         hint = (" (top-level keys such as base and seed must come before the first [table] header)"
                 if key in SWEEP_KEYS else "")
-        raise sweep.error(key, f"unknown key '{key}'; allowed at the top level: {', '.join(sorted(SWEEP_KEYS))}{hint}")
+        raise sweep.error(key, "top-level key " + unknown_key_message("", key, SWEEP_KEYS)[1:] + hint)
 
     base = data.get("base")
     if base is None:
@@ -247,9 +248,10 @@ def load_sweep(path):
 
     mc = data.get("monte_carlo")
     if mc is not None:
-        if not isinstance(mc, dict) or set(mc) - MC_KEYS:
-            extra = sorted(set(mc) - MC_KEYS) if isinstance(mc, dict) else []
-            raise sweep.error("[monte_carlo]", f"[monte_carlo] has unknown key(s) {extra}; allowed: {sorted(MC_KEYS)}")
+        if not isinstance(mc, dict):
+            raise sweep.error("monte_carlo", "monte_carlo must be a table ([monte_carlo])")
+        for key in sorted(set(mc) - MC_KEYS):
+            raise sweep.error(key, unknown_key_message("monte_carlo", key, MC_KEYS))
         sweep.mc_runs = _integer(sweep, mc, "runs", None, minimum=1, where="monte_carlo.")
         seeds = mc.get("seeds", [])
         if isinstance(seeds, str):
@@ -280,9 +282,8 @@ def _parse_axis(sweep, name, spec):
         spec = {"values": spec, "set": name}
     if not isinstance(spec, dict):
         raise sweep.error(name, f"axis {name}: give a list of values, or a table with values and set")
-    unknown = set(spec) - AXIS_KEYS
-    if unknown:
-        raise sweep.error(name, f"axis {name}: unknown key(s) {sorted(unknown)}; allowed: {sorted(AXIS_KEYS)}")
+    for key in sorted(set(spec) - AXIS_KEYS):
+        raise sweep.error(name, unknown_key_message(f"axes.{name}", key, AXIS_KEYS))
     given = [k for k in ("values", "linspace", "logspace") if k in spec]
     if len(given) != 1:
         raise sweep.error(name, f"axis {name}: give exactly one of values = [...], linspace = [start, stop, n], "

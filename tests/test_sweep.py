@@ -47,7 +47,11 @@ seeds = ["noise.seed"]
 
 # --- the sweep file ---------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("text, message", [
-    ('base = "@S/lqg.toml"\nworkers = 2\n', r"s\.toml, line 2: unknown key 'workers'"),
+    ('base = "@S/lqg.toml"\nworkers = 2\n', r"s\.toml, line 2: top-level key workers is unknown"),
+    ('base = "@S/lqg.toml"\n[monte_carlo]\nrun = 3\n',
+     r"line 3: monte_carlo\.run is unknown \(did you mean 'runs'\?\)"),
+    ('base = "@S/lqg.toml"\n[axes]\n"plant.m1" = { value = [0.1] }\n',
+     r"axes\.plant\.m1\.value is unknown \(did you mean 'values'\?\)"),
     ('base = "missing.toml"\n', r"base scenario 'missing.toml' not found"),
     ('base = "@S/lqg.toml"\n[axes]\n"plant.mass1" = [0.1]\n', r"line 3: .*has no variable 'mass1'"),
     ('base = "@S/lqg.toml"\n[axes]\n"ctrl.K1" = [1.0]\n', r"has no component 'ctrl'"),
