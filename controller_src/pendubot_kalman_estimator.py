@@ -74,14 +74,22 @@ class KalmanEstimator(Fmi2Slave):
     def _measurement(self):
         return [self.y1 - self.q1_op, self.y2 - self.q2_op]
 
+    def _form(self):
+        """The output form's name; None while the form parameter is invalid (the outputs are NaN then, and the
+        problem is reported at exitInitializationMode and doStep, not on every read)."""
+        form = int(self.form)
+        return kf.FORMS[form] if 0 <= form < len(kf.FORMS) else None
+
     def _estimate(self):
         """Absolute-angle estimate for the current inputs, computed once per (inputs, step)."""
+        if self._form() is None:
+            return (math.nan,) * 4
         if self._filter is None:  # before initialization: the initial estimate (not cached: q1_0 ... may change)
             x = self._x0()
             return (x[0] + self.q1_op, x[1], x[2] + self.q2_op, x[3])
         key = (self.y1, self.y2, self.q1_op, self.q2_op, self._next_time)
         if self._cache[0] != key:
-            x = self._filter.estimate(self._measurement(), kf.FORMS[int(self.form)])
+            x = self._filter.estimate(self._measurement(), self._form())
             self._cache = (key, (x[0] + self.q1_op, x[1], x[2] + self.q2_op, x[3]))
         return self._cache[1]
 
@@ -90,12 +98,14 @@ class KalmanEstimator(Fmi2Slave):
 
     def _variances(self):
         """Diagonal of the reported estimate's error covariance, computed once per step."""
+        if self._form() is None:
+            return [math.nan] * 4
         if self._filter is None:  # before initialization: what initialization with the current parameters gives
-            P = self._new_filter().covariance(kf.FORMS[int(self.form)])
+            P = self._new_filter().covariance(self._form())
             return [P[i][i] for i in range(4)]
         key = self._next_time
         if self._variance_cache[0] != key:
-            P = self._filter.covariance(kf.FORMS[int(self.form)])
+            P = self._filter.covariance(self._form())
             self._variance_cache = (key, [P[i][i] for i in range(4)])
         return self._variance_cache[1]
 

@@ -145,8 +145,10 @@ def test_invalid_parameter_is_reported_at_initialization_and_refuses_every_step(
         fmu.set(**GOOD_INPUTS[model])
         assert_refused(fmu, fmu.do_step(0.0, STEP_S), mark, *keywords)
         assert fmu.time == 0.0
-    for name in OUTPUTS[model]:  # outputs can still be read (NaN at worst), without a fatal error
-        fmu.get(name)
+    mark = len(fmu.messages)
+    for name in [n for n, v in fmu.variables.items() if v.causality == "output"]:
+        fmu.get(name)  # every output can still be read (NaN at worst), without a fatal error
+    assert new_messages(fmu, mark) == []  # the problem was reported; reading adds no error of its own
     close_cleanly(fmu)
 
 
