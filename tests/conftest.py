@@ -63,10 +63,24 @@ def unzip_fmu(fmu, dest):
     return dest, description.coSimulation.modelIdentifier, description.guid, variables
 
 
+def host_spec_of(fmu, dest):
+    """Extract an FMU for native/fmi2_host; returns (its argument DIR:MODEL:GUID:VRS with the Real outputs, their
+    names)."""
+    folder, model, guid, variables = unzip_fmu(fmu, dest)
+    outputs = [n for n, (_, kind, causality) in variables.items() if causality == "output" and kind == "Real"]
+    return f"{folder}:{model}:{guid}:{','.join(str(variables[n][0]) for n in outputs)}", outputs
+
+
 @pytest.fixture(scope="session")
 def unzip():
     """unzip_fmu as a fixture."""
     return unzip_fmu
+
+
+@pytest.fixture(scope="session")
+def host_spec():
+    """host_spec_of as a fixture."""
+    return host_spec_of
 
 
 def _sigint_default():

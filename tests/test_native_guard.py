@@ -31,15 +31,8 @@ UNUSUAL = "dir ü %20 x"  # a space, a non-ASCII letter, and "%20", which python
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
 
-def _spec(unzipped):
-    """fmi2_host's FMU argument DIR:MODEL:GUID:VRS, with the Real outputs."""
-    folder, model, guid, variables = unzipped
-    outputs = [str(vr) for vr, kind, causality in variables.values() if causality == "output" and kind == "Real"]
-    return f"{folder}:{model}:{guid}:{','.join(outputs)}"
-
-
-def _specs(built_fmus, unzip, parent):
-    return [_spec(unzip(built_fmus[m], Path(parent) / m)) for m in MODELS]
+def _specs(built_fmus, host_spec, parent):
+    return [host_spec(built_fmus[m], Path(parent) / m)[0] for m in MODELS]
 
 
 def _run(command, timeout=300, env=None):
@@ -76,9 +69,9 @@ def test_c_fuzz_host_finds_no_crash_hang_or_violation(built_fmus, unzip, c_tools
 # ---- resource URIs and folders ----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("form", ["file3", "file1", "localhost", "encoded"])
-def test_every_file_uri_form_loads_from_an_unusual_folder(built_fmus, unzip, c_tools, tmp_path, form):
+def test_every_file_uri_form_loads_from_an_unusual_folder(built_fmus, host_spec, c_tools, tmp_path, form):
     # file:///dir, file:/dir, file://localhost/dir, and every byte percent-encoded (RFC 8089, FMI 2.0 section 2.1.5)
-    run = _run([c_tools / "fmi2_host", "--uri", form, 5, 0.01, *_specs(built_fmus, unzip, tmp_path / UNUSUAL)])
+    run = _run([c_tools / "fmi2_host", "--uri", form, 5, 0.01, *_specs(built_fmus, host_spec, tmp_path / UNUSUAL)])
     assert run.returncode == 0, run.stderr[-3000:]
     assert "refused" not in run.stderr, run.stderr
 
@@ -108,10 +101,10 @@ def test_sys_path_does_not_grow_with_instantiations(built_fmus, tmp_path):
 
 # ---- teardown ---------------------------------------------------------------------------------------------------
 
-def test_instances_freed_from_an_exit_handler_with_long_paths_20_of_20(built_fmus, unzip, c_tools, tmp_path):
+def test_instances_freed_from_an_exit_handler_with_long_paths_20_of_20(built_fmus, host_spec, c_tools, tmp_path):
     # a C++ host with static objects frees its FMUs after main returns. Before the guard pythonfmu's library
     # destructor freed its interpreter bookkeeping twice then: "corrupted double-linked list" in 2 runs of 3
-    specs = _specs(built_fmus, unzip, tmp_path / ("a-long-folder-name-" * 12) / ("deeper-" * 12))
+    specs = _specs(built_fmus, host_spec, tmp_path / ("a-long-folder-name-" * 12) / ("deeper-" * 12))
     failures = []
     for attempt in range(20):
         run = _run([c_tools / "fmi2_host", "--free-at-exit", 10, 0.01, *specs], timeout=120)
@@ -121,7 +114,7 @@ def test_instances_freed_from_an_exit_handler_with_long_paths_20_of_20(built_fmu
 
 
 @pytest.mark.parametrize("mode", ["free-then-exit", "free-at-exit"])
-def test_valgrind_memcheck_reports_no_error_over_a_whole_run(built_fmus, unzip, c_tools, tmp_path, mode):
+def test_valgrind_memcheck_reports_no_error_over_a_whole_run(built_fmus, host_spec, c_tools, tmp_path, mode):
     if shutil.which("valgrind") is None:
         if os.environ.get("PENDUBOT_REQUIRE_VALGRIND"):  # set by .ci/run, which installs it
             pytest.fail("valgrind is not installed")
@@ -130,7 +123,7 @@ def test_valgrind_memcheck_reports_no_error_over_a_whole_run(built_fmus, unzip, 
     # cover only CPython's own uninitialised-value reports inside libpython (see the file)
     flags = ["--free-at-exit"] if mode == "free-at-exit" else []
     run = _run(["valgrind", "-q", "--error-exitcode=99", f"--suppressions={NATIVE_DIR / 'valgrind-python.supp'}",
-                c_tools / "fmi2_host", *flags, 400, 0.01, *_specs(built_fmus, unzip, tmp_path)],
+                c_tools / "fmi2_host", *flags, 400, 0.01, *_specs(built_fmus, host_spec, tmp_path)],
                env={"PYTHONMALLOC": "malloc"}, timeout=900)
     assert run.returncode == 0, f"valgrind: exit {run.returncode}\n{run.stderr[-6000:]}"
     assert "==" not in run.stderr, run.stderr[-6000:]

@@ -99,27 +99,8 @@ def fmus(built_fmus, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def c_host(tmp_path_factory):
-    if shutil.which("gcc") is None or shutil.which("make") is None:
-        pytest.skip("gcc and make are needed to compile the C test host native/fmi2_host.c")
-    out = tmp_path_factory.mktemp("c_host")
-    native_proxy.compile_proxy(out)
-    return out / "fmi2_host"
-
-
-def _unzip(fmu, dest):
-    with zipfile.ZipFile(fmu) as archive:
-        archive.extractall(dest)
-    return dest
-
-
-def _host_spec(fmu, dest):
-    from fmpy import read_model_description
-    description = read_model_description(str(fmu))
-    outputs = [v for v in description.modelVariables if v.causality == "output"]
-    vrs = ",".join(str(v.valueReference) for v in outputs)
-    spec = f"{_unzip(fmu, dest)}:{description.coSimulation.modelIdentifier}:{description.guid}:{vrs}"
-    return spec, [v.name for v in outputs]
+def c_host(c_tools):
+    return c_tools / "fmi2_host"
 
 
 def _no_python_in(executable):
@@ -159,10 +140,10 @@ def test_fmi_sim_runs_each_fmu_without_python_and_matches_fmpy(fmus, model, tmp_
 
 # ---- a C host: all four FMUs in one Python-free process, clean exit ----
 
-def test_c_host_runs_all_fmus_in_one_process_and_exits_cleanly(fmus, c_host, tmp_path):
+def test_c_host_runs_all_fmus_in_one_process_and_exits_cleanly(fmus, c_host, tmp_path, host_spec):
     specs, columns = [], ["time"]
     for model in MODELS:
-        spec, names = _host_spec(fmus[model][0], tmp_path / model)
+        spec, names = host_spec(fmus[model][0], tmp_path / model)
         specs.append(spec)
         columns += [f"{model}.{name}" for name in names]
     run = subprocess.run([str(c_host), str(N_STEPS), repr(STEP_S), *specs], env={}, capture_output=True,
@@ -184,27 +165,27 @@ def test_c_host_runs_all_fmus_in_one_process_and_exits_cleanly(fmus, c_host, tmp
             assert difference <= TOLERANCE, f"{model}.{name}: C host vs fmpy differ by {difference}"
 
 
-def test_c_host_instantiates_fmus_in_parallel_threads(fmus, c_host, tmp_path):
+def test_c_host_instantiates_fmus_in_parallel_threads(fmus, c_host, tmp_path, host_spec):
     # Several FMUs (several proxy copies) starting at once must start Python once; without the proxy's
     # process-wide lock this crashed in 30 runs out of 30.
-    specs = [_host_spec(fmus[model][0], tmp_path / model)[0] for model in MODELS]
+    specs = [host_spec(fmus[model][0], tmp_path / model)[0] for model in MODELS]
     for attempt in range(5):
         run = subprocess.run([str(c_host), "--parallel", "10", repr(STEP_S), *specs], env={},
                              capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, f"attempt {attempt}: exit {run.returncode}\n{run.stderr[-3000:]}"
 
 
-def test_c_host_can_free_instances_from_an_exit_handler(fmus, c_host, tmp_path):
+def test_c_host_can_free_instances_from_an_exit_handler(fmus, c_host, tmp_path, host_spec):
     # A C++ host with static objects frees its FMUs after main returns. pythonfmu's own start-up would have
     # finalized Python by then (SIGSEGV with LD_PRELOAD); the proxy's interpreter lives until the process ends.
-    specs = [_host_spec(fmus[model][0], tmp_path / model)[0] for model in MODELS]
+    specs = [host_spec(fmus[model][0], tmp_path / model)[0] for model in MODELS]
     run = subprocess.run([str(c_host), "--free-at-exit", "10", repr(STEP_S), *specs], env={},
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, f"exit {run.returncode}\n{run.stderr[-3000:]}"
 
 
-def test_c_host_reports_a_missing_python_library_and_exits_normally(fmus, c_host, tmp_path):
-    spec, _ = _host_spec(fmus["LqrGain"][0], tmp_path / "LqrGain")
+def test_c_host_reports_a_missing_python_library_and_exits_normally(fmus, c_host, tmp_path, host_spec):
+    spec, _ = host_spec(fmus["LqrGain"][0], tmp_path / "LqrGain")
     missing = "/nonexistent/libpython3.99.so.1.0"
     run = subprocess.run([str(c_host), "3", "0.01", spec], env={OVERRIDE_VARIABLE: missing},
                          capture_output=True, text=True, timeout=60)
@@ -213,12 +194,12 @@ def test_c_host_reports_a_missing_python_library_and_exits_normally(fmus, c_host
     assert OVERRIDE_VARIABLE in run.stderr and missing in run.stderr, run.stderr
 
 
-def test_override_variable_selects_the_python_library(fmus, c_host, tmp_path):
+def test_override_variable_selects_the_python_library(fmus, c_host, tmp_path, host_spec):
     libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
     chosen = Path(libdir or "", soname or "")
     if not (libdir and soname and chosen.is_file()):
         pytest.skip("this Python has no shared libpython to point the override at")
-    spec, _ = _host_spec(fmus["LqrGain"][0], tmp_path / "LqrGain")
+    spec, _ = host_spec(fmus["LqrGain"][0], tmp_path / "LqrGain")
     run = subprocess.run([str(c_host), "3", "0.01", spec], env={OVERRIDE_VARIABLE: str(chosen)},
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
@@ -239,13 +220,13 @@ def test_proxied_fmus_in_fmpy_load_no_second_libpython_and_match_the_plain_fmus(
     assert _libpython_files() == before, "loading the proxied FMUs mapped another libpython"
 
 
-def test_fmu_state_functions_are_forwarded(fmus, tmp_path):
+def test_fmu_state_functions_are_forwarded(fmus, tmp_path, unzip):
     from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave
     fmu = fmus["PendubotPlant"][0]
     description = read_model_description(str(fmu))
     vrs = {v.name: v.valueReference for v in description.modelVariables}
-    slave = FMU2Slave(guid=description.guid, unzipDirectory=str(_unzip(fmu, tmp_path / "plant")),
+    slave = FMU2Slave(guid=description.guid, unzipDirectory=str(unzip(fmu, tmp_path / "plant")[0]),
                       modelIdentifier="PendubotPlant", instanceName="state")
     slave.instantiate()
     slave.setupExperiment(startTime=0.0)
