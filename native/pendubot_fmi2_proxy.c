@@ -130,10 +130,14 @@ static int wanted(const Instance *in, fmi2Status status, const char *category)
     return 0;
 }
 
+static void send(const Instance *in, fmi2Status status, const char *category, const char *text)
+{
+    in->host.logger(in->host.componentEnvironment, in->name, status, category, "%s", text);
+}
+
 static void deliver(const Instance *in, fmi2Status status, const char *category, const char *text)
 {
-    if (wanted(in, status, category))
-        in->host.logger(in->host.componentEnvironment, in->name, status, category, "%s", text);
+    if (wanted(in, status, category)) send(in, status, category, text);
 }
 
 /* A message of the guard itself (an argument or call-sequence error); the call then returns `status`. */
@@ -376,8 +380,13 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
         NEED(categories[i] && valid_utf8(categories[i]), "%s: fmi2SetDebugLogging: category %zu is NULL or not "
              "UTF-8", in->name, i);
     char **copy = n ? calloc(n, sizeof *copy) : NULL;
-    NEED(n == 0 || copy, "%s: out of memory", in->name);
-    for (size_t i = 0; i < n; i++) copy[i] = strdup(categories[i]);
+    size_t copied = 0;
+    while (copy && copied < n && (copy[copied] = strdup(categories[copied]))) copied++;
+    if (copied < n) {  /* out of memory: the settings stay as they were */
+        while (copied) free(copy[--copied]);
+        free(copy);
+        return refuse(in, fmi2Error, "%s: fmi2SetDebugLogging: out of memory", in->name);
+    }
     /* an unknown name is a warning, sent if the settings before or after this call let warnings through */
     int warn = wanted(in, fmi2Warning, "logStatusWarning");
     for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
@@ -396,8 +405,7 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
         status = fmi2Warning;
         snprintf(text, sizeof text, "%s: unknown log category \"%.100s\"; the categories are logStatusWarning, "
                  "logStatusDiscard, logStatusError, logStatusFatal, logAll", in->name, categories[i]);
-        if (warn)
-            in->host.logger(in->host.componentEnvironment, in->name, fmi2Warning, "logStatusWarning", "%s", text);
+        if (warn) send(in, fmi2Warning, "logStatusWarning", text);
     }
     return status;
 }

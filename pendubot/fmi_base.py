@@ -393,7 +393,8 @@ def _drop_repeated_path(folder):
     """pythonfmu puts the resources folder in front of sys.path on every instantiation and never takes it out; keep
     one entry per folder, so that a host that instantiates again and again does not grow sys.path."""
     if folder and sys.path.count(folder) > 1:
-        sys.path[:] = [p for i, p in enumerate(sys.path) if p != folder or i == sys.path.index(folder)]
+        first = sys.path.index(folder)
+        sys.path[:] = [p for i, p in enumerate(sys.path) if p != folder or i == first]
 
 
 def nonfinite_inputs(slave, names):
