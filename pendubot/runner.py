@@ -275,13 +275,12 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
         if scenario.record and var not in scenario.record:
             scenario.record.append(var)
     recorder = Recorder()
-    extra_observers = list(observers)
-    observers = [recorder] + ([Progress()] if progress else [])
+    own = [recorder] + ([Progress()] if progress else [])
     if deadline_s is not None:
-        observers.append(Deadline(deadline_s, started))
+        own.append(Deadline(deadline_s, started))
     interrupt = Interrupt()
-    observers.append(interrupt)
-    master = Master(scenario, observers=observers + extra_observers, warn=warn)
+    own.append(interrupt)
+    master = Master(scenario, observers=own + list(observers), warn=warn)
     if scenario.events:
         master.manipulators.append(TimedEvents(scenario, master.instances))
     status, error = "ok", ""
