@@ -28,7 +28,8 @@ class LqrGain(Fmi2Slave):
             self.real(f"K{i}", k, "parameter", f"state-feedback gain on x{i} of x = [q1, qd1, q2, qd2]", unit)
         self.real("q1_op", math.pi / 2, "parameter", "operating point of q1 (upright: pi/2)", "rad")
         self.real("q2_op", 0.0, "parameter", "operating point of q2", "rad")
-        self.real("tau_max", 1000.0, "parameter", "saturation: tau is clipped to [-tau_max, tau_max]", "N.m")
+        self.real("tau_max", 1000.0, "parameter", "saturation: tau is clipped to [-tau_max, tau_max]", "N.m",
+                  minimum=0.0)
         self.refresh_outputs()
 
     def _gains(self):

@@ -20,7 +20,8 @@ class NoiseSource(Fmi2Slave):
             self.real(f"y{i}", 0.0, "output", f"u{i} plus the noise sample held over the current step",
                       getter=self._output_getter(i - 1), depends_on=(f"u{i}",))
         for i in range(1, CHANNELS + 1):
-            self.real(f"variance{i}", 0.0, "parameter", f"variance of the noise on channel {i} (signal unit squared)")
+            self.real(f"variance{i}", 0.0, "parameter", f"variance of the noise on channel {i} (signal unit squared)",
+                      minimum=0.0)
         self.integer("seed", 1, "parameter", "seed of the random generator; the same seed gives the same samples",
                      variability="fixed")
         self._noise = noise.GaussianNoise(1, CHANNELS)

@@ -181,6 +181,10 @@ def complete_model_description(xml_bytes, slave, members):
     index_of = {sv.get("name"): i + 1 for i, sv in enumerate(variables)}
     used = set()
     for sv in variables:
+        typed = sv[0]   # the <Real>, <Integer>, ... element
+        for attribute, bound in zip(("min", "max"), slave.bounds.get(sv.get("name"), (None, None))):
+            if bound is not None:
+                typed.set(attribute, repr(float(bound)) if typed.tag == "Real" else str(int(bound)))
         real = sv.find("Real")
         if real is not None and real.get("start") is not None:
             real.set("start", repr(float(getattr(slave, sv.get("name")))))  # pythonfmu's %.16g does not round-trip

@@ -68,6 +68,7 @@ class GuardedSlave(_PythonFmuSlave):
         super().__init__(**kwargs)
         _drop_repeated_path(kwargs.get("resources"))
         self.units = {}          # variable name -> unit (read by the build to complete modelDescription.xml)
+        self.bounds = {}         # variable name -> (min, max), either None (written as min/max attributes)
         self.dependencies = {}   # output name -> input names it depends on directly
         self._phase = "instantiated"
         self._problems = []      # parameter problems found at initialization or after a tunable change
@@ -77,11 +78,18 @@ class GuardedSlave(_PythonFmuSlave):
         self._next_time = None
 
     # --- declaring variables -------------------------------------------------------------------------------
-    def real(self, name, value, causality, description, unit=None, variability=None, getter=None, depends_on=()):
+    def real(self, name, value, causality, description, unit=None, variability=None, getter=None, depends_on=(),
+             minimum=None, maximum=None):
         self._declare(Real, name, value, causality, description, unit, variability, getter, depends_on)
+        self._bound(name, minimum, maximum)
 
-    def integer(self, name, value, causality, description, variability=None):
+    def integer(self, name, value, causality, description, variability=None, minimum=None, maximum=None):
         self._declare(Integer, name, value, causality, description, None, variability, None, ())
+        self._bound(name, minimum, maximum)
+
+    def _bound(self, name, minimum, maximum):
+        if minimum is not None or maximum is not None:
+            self.bounds[name] = (minimum, maximum)
 
     def _declare(self, kind, name, value, causality, description, unit, variability, getter, depends_on):
         setattr(self, name, value)  # the start value pythonfmu writes comes from the attribute at build time

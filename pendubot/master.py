@@ -51,7 +51,19 @@ def value_problem(variable, value):
         ok = False
     else:
         ok = kind == "Real" or float(value).is_integer()
-    return None if ok else f"{variable.name} is {kind}: give {VALUE_TYPES.get(kind, kind)}, not {value!r}"
+    if not ok:
+        return f"{variable.name} is {kind}: give {VALUE_TYPES.get(kind, kind)}, not {value!r}"
+    return bound_problem(variable, value)
+
+
+def bound_problem(variable, value):
+    """Why a number is outside the variable's declared min/max (modelDescription.xml), or None."""
+    low, high = (None if b is None else float(b) for b in (variable.min, variable.max))
+    if variable.type in ("Real", "Integer") and not ((low is None or value >= low) and (high is None or value <= high)):
+        span = f"in [{low:g}, {high:g}]" if low is not None and high is not None else (
+            f">= {low:g}" if low is not None else f"<= {high:g}")
+        return f"{variable.name} = {value!r} must be {span} (the FMU's declared min/max)"
+    return None
 
 
 def implausible(variable, value):
@@ -93,7 +105,7 @@ class Instance:
     def _log(self, status, message):
         self.messages.append((STATUS.get(status, str(status)), message))
 
-    def variable(self, var_name, scenario=None, needle=None):
+    def variable(self, var_name, scenario=None, key=()):
         try:
             return self.vars[var_name]
         except KeyError:
@@ -103,7 +115,7 @@ class Instance:
             msg = (f"component {self.name} ({self.path.name}) has no variable {var_name!r}{hint}; "
                    f"its inputs: {self.names('input')}, outputs: {self.names('output')}, "
                    f"parameters: {self.names('parameter')}")
-            raise (scenario.error(needle or var_name, msg) if scenario else ScenarioError(msg)) from None
+            raise (scenario.error(key, msg) if scenario else ScenarioError(msg)) from None
 
     def names(self, causality):
         return [v.name for v in self.description.modelVariables if v.causality == causality]
@@ -164,7 +176,8 @@ class Master:
     def _check_value(self, sc, component, variable, value):
         problem = value_problem(variable, value)
         if problem:
-            raise sc.error(variable.name, f"components.{component}.values.{variable.name}: {problem}")
+            raise sc.error(("components", component, "values", variable.name),
+                           f"components.{component}.values.{variable.name}: {problem}")
         warning = implausible(variable, value)
         if warning:
             self.warnings.append(f"components.{component}.values.{warning}")
@@ -175,20 +188,20 @@ class Master:
         targets = {}
         for c in sc.connections:
             src, dst = self.instances[c.source[0]], self.instances[c.target[0]]
-            sv = src.variable(c.source[1], sc, c.text)
-            dv = dst.variable(c.target[1], sc, c.text)
+            sv = src.variable(c.source[1], sc, c.key)
+            dv = dst.variable(c.target[1], sc, c.key)
             if sv.causality != "output":
-                raise sc.error(c.text, f"connection {c.text!r}: {c.source[0]}.{sv.name} is {sv.causality}, not an "
+                raise sc.error(c.key, f"connection {c.text!r}: {c.source[0]}.{sv.name} is {sv.causality}, not an "
                                        "output; a connection starts at an output")
             if dv.causality != "input":
                 what = {"output": "an output (two outputs cannot be connected)",
                         "parameter": "a parameter; set parameters under [components." + c.target[0] + ".values]"}
-                raise sc.error(c.text, f"connection {c.text!r}: {c.target[0]}.{dv.name} is "
+                raise sc.error(c.key, f"connection {c.text!r}: {c.target[0]}.{dv.name} is "
                                        f"{what.get(dv.causality, dv.causality)}; a connection ends at an input")
             if sv.type != dv.type:
-                raise sc.error(c.text, f"connection {c.text!r}: type mismatch, {sv.type} -> {dv.type}")
+                raise sc.error(c.key, f"connection {c.text!r}: type mismatch, {sv.type} -> {dv.type}")
             if c.target in targets:
-                raise sc.error(c.text, f"input {c.target[0]}.{c.target[1]} is connected twice: "
+                raise sc.error(c.key, f"input {c.target[0]}.{c.target[1]} is connected twice: "
                                        f"{targets[c.target].text!r} and {c.text!r}; keep one")
             targets[c.target] = c
             self.connections.append((src, sv, dst, dv, c))
@@ -200,25 +213,28 @@ class Master:
         for name, comp in sc.components.items():
             inst = self.instances[name]
             for var_name in comp.values:
-                v = inst.variable(var_name, sc, var_name)
+                key = ("components", name, "values", var_name)
+                v = inst.variable(var_name, sc, key)
                 settable = v.causality in ("parameter", "input") or (
                     v.causality == "local" and v.initial in ("exact", "approx"))
                 if not settable:
-                    raise sc.error(var_name, f"components.{name}.values.{var_name}: {var_name} is {v.causality} "
+                    raise sc.error(key, f"components.{name}.values.{var_name}: {var_name} is {v.causality} "
                                              "and cannot be set; set parameters and inputs only")
                 if (name, var_name) in targets:
-                    raise sc.error(var_name, f"components.{name}.values.{var_name}: this input is connected; its "
+                    raise sc.error(key, f"components.{name}.values.{var_name}: this input is connected; its "
                                              "value comes from the connection")
                 self._check_value(sc, name, v, comp.values[var_name])
-        self.record = [(self.instances[i], self.instances[i].variable(v, sc, f"{i}.{v}")) for i, v in sc.record] or [
+        self.record = [(self.instances[i], self.instances[i].variable(v, sc, ("record", n)))
+                       for n, (i, v) in enumerate(sc.record)] or [
             (inst, inst.vars[n]) for inst in self.instances.values() for n in inst.names("output")]
         for inst in self.instances.values():
             cs = inst.description.coSimulation
             fixed = not getattr(cs, "canHandleVariableCommunicationStepSize", True)
             de = inst.description.defaultExperiment
             if fixed and de is not None and de.stepSize and abs(float(de.stepSize) - sc.step_s) > 1e-12:
-                raise sc.error("step_s", f"component {inst.name} only takes its fixed step {de.stepSize} s, but "
-                                         f"experiment.step_s = {sc.step_s}; use {de.stepSize}")
+                raise sc.error(("experiment", "step_s"), f"component {inst.name} only takes its fixed step "
+                                                         f"{de.stepSize} s, but experiment.step_s = {sc.step_s}; "
+                                                         f"use {de.stepSize}")
         self.order = self._evaluation_order()
         self._plan_exchange()
 
@@ -413,7 +429,7 @@ class TimedEvents:
         self.step_s = scenario.step_s
         for ev in self.events:
             inst = master_instances[ev.variable[0]]
-            inst.variable(ev.variable[1], scenario, "variable")
+            inst.variable(ev.variable[1], scenario, ev.key + ("variable",))
 
     def _active(self, ev, t):
         until = ev.until_s if ev.until_s is not None else ev.at_s + self.step_s

@@ -148,7 +148,7 @@ def apply_design(scenario):
         raise
     except Exception as exc:  # python-control, scipy: LinAlgError, ValueError, ControlArgument ...
         ts = d.get("Ts_s", scenario.step_s)
-        raise scenario.error("[design]", f"the [design] block cannot be computed with Ts_s = {ts:g} s (the "
+        raise scenario.error(("design",), f"the [design] block cannot be computed with Ts_s = {ts:g} s (the "
                                          f"experiment's step_s unless given) and its weights: "
                                          f"{type(exc).__name__}: {exc}; check Ts_s, lqr_Q, lqr_R, Qn and Rn") from None
 
@@ -165,7 +165,8 @@ def _apply_design(scenario, d):
         R = _matrix(d.get("lqr_R", 1.0), 1, "design.lqr_R", scenario)
         method = d.get("lqr_method", "continuous")
         if method not in ("continuous", "discrete"):
-            raise scenario.error("lqr_method", f"design.lqr_method = {method!r}; use continuous or discrete")
+            raise scenario.error(("design", "lqr_method"), f"design.lqr_method = {method!r}; use continuous or "
+                                                           "discrete")
         K = design.lqr_gain(A, B, Q, R, ts_s=ts if method == "discrete" else None).ravel()
         designed[d["lqr_component"]] = {f"K{i + 1}": float(k) for i, k in enumerate(K)}
     if "kalman_component" in d:
@@ -192,7 +193,7 @@ def _matrix(value, n, key, scenario):
     elif n == 1 and a.shape == (1,):
         a = a.reshape(1, 1)
     if a.shape != (n, n):
-        raise scenario.error(key.split(".")[-1], f"{key} must be a list of {n} diagonal entries or a {n}x{n} matrix")
+        raise scenario.error(tuple(key.split(".")), f"{key} must be a list of {n} diagonal entries or a {n}x{n} matrix")
     return a
 
 

@@ -35,7 +35,8 @@ from pathlib import Path, PurePosixPath
 from lxml import etree
 
 from pendubot.atomic import replacing
-from pendubot.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from pendubot.scenario import Scenario, ScenarioError, load_scenario, scenario_from_file
+from pendubot.toml_file import TomlFile, key_name
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -75,7 +76,7 @@ def export_ssp(scenario_path, out_file, overrides=None, warn=print):
     else:
         scenario = load_scenario(scenario_path, overrides)
     if scenario.events:
-        raise scenario.error("[[events]]", "SSP 1.0 has no timed events and libcosim would not apply them; export "
+        raise scenario.error(("events",), "SSP 1.0 has no timed events and libcosim would not apply them; export "
                                            "a scenario without [[events]] (use libcosim's scenario files for them)")
     _check_time(scenario)
     apply_design(scenario)
@@ -85,8 +86,8 @@ def export_ssp(scenario_path, out_file, overrides=None, warn=print):
         try:
             descriptions[name] = read_model_description(str(comp.fmu))
         except Exception as exc:
-            raise scenario.error(f"components.{name}", f"component {name}: {comp.fmu} is not a valid FMU ({exc})") \
-                from None
+            raise scenario.error(("components", name), f"component {name}: {comp.fmu} is not a valid FMU "
+                                                        f"({exc})") from None
     connected = {c.target for c in scenario.connections}
     for name, comp in scenario.components.items():
         _check_values(scenario, name, comp, descriptions[name], connected)
@@ -138,7 +139,7 @@ def _check_time(scenario):
     for key, value in (("start_s", scenario.start_s), ("step_s", scenario.step_s), ("stop_s", scenario.stop_s)):
         ns = value * 1e9
         if ns != math.floor(ns):
-            raise scenario.error(key, f"experiment.{key} = {value!r} s is not a whole number of nanoseconds "
+            raise scenario.error(("experiment", key), f"experiment.{key} = {value!r} s is not a whole number of nanoseconds "
                                       f"({ns!r} ns); libcosim's clock counts whole nanoseconds and would truncate it")
 
 
@@ -149,22 +150,22 @@ def _check_values(scenario, comp_name, comp, md, connected):
     settable = [v.name for v in md.modelVariables if v.causality in SETTABLE and v.variability != "constant"]
     fmu = comp.fmu.name
     for var_name, value in comp.values.items():
-        where = f"components.{comp_name}.values.{var_name}"
+        where, key = f"components.{comp_name}.values.{var_name}", ("components", comp_name, "values", var_name)
         var = variables.get(var_name)
         if var is None:
             close = difflib.get_close_matches(var_name, settable, n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
-            raise scenario.error(var_name, f"{where}: {fmu} has no variable {var_name!r}; {hint}libcosim would "
+            raise scenario.error(key, f"{where}: {fmu} has no variable {var_name!r}; {hint}libcosim would "
                                            f"only warn and ignore it. Its parameters and inputs: {settable}")
         if var.causality not in SETTABLE or var.variability == "constant":
-            raise scenario.error(var_name, f"{where}: {var_name} is {var.variability} {var.causality}; an SSP "
+            raise scenario.error(key, f"{where}: {var_name} is {var.variability} {var.causality}; an SSP "
                                            "parameter binding (as libcosim applies it) sets parameters and inputs only")
         if (comp_name, var_name) in connected:
-            raise scenario.error(var_name, f"{where}: this input is connected; its value comes from the connection")
-        _typed(scenario, where, var, value)
+            raise scenario.error(key, f"{where}: this input is connected; its value comes from the connection")
+        _typed(scenario, key, var, value)
 
 
-def _typed(scenario, where, var, value):
+def _typed(scenario, key, var, value):
     """The value as the FMU variable's type, or ScenarioError."""
     kind = var.type
     ok = {"Real": isinstance(value, (int, float)) and not isinstance(value, bool),
@@ -176,7 +177,7 @@ def _typed(scenario, where, var, value):
     if not ok:
         what = "Enumeration variables cannot be bound for libcosim" if kind == "Enumeration" else (
             f"{var.name} is {kind}, the value must be {'an integer' if kind == 'Integer' else 'a ' + kind.lower()}")
-        raise scenario.error(var.name, f"{where} = {value!r}: {what}")
+        raise scenario.error(key, f"{key_name(key)} = {value!r}: {what}")
     return {"Real": float, "Integer": int, "Boolean": bool, "String": str}[kind](value)
 
 
@@ -202,7 +203,7 @@ def _collect_units(scenario, comp_name, md, units):
         definition = tuple((k, getattr(b, k)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor",
                                                         "offset")) if b is not None else ()
         if unit.name in units and units[unit.name] != definition:
-            raise scenario.error(f"components.{comp_name}", f"component {comp_name}: unit {unit.name!r} is defined "
+            raise scenario.error(("components", comp_name), f"component {comp_name}: unit {unit.name!r} is defined "
                                                             "differently by another component's FMU")
         units[unit.name] = definition
 
@@ -214,7 +215,7 @@ def _write_connectors(scenario, comp_name, element, md, used):
             continue
         if var.type not in CONNECTOR_TYPES:
             if var.name in used:
-                raise scenario.error(var.name, f"{comp_name}.{var.name} is {var.type}: libcosim cannot connect it")
+                raise scenario.error(("components", comp_name), f"{comp_name}.{var.name} is {var.type}: libcosim cannot connect it")
             continue
         connector = etree.SubElement(connectors, _q("ssd", "Connector"), name=var.name, kind=var.causality)
         typed = etree.SubElement(connector, _q("ssc", var.type))
@@ -405,7 +406,7 @@ def import_ssp(ssp_file, extract_dir=None, warn=print):
         metrics = ours.find(f"{{{PB_NS}}}Metrics")
         if metrics is not None and metrics.text:
             data["metrics"] = json.loads(metrics.text)
-    return scenario_from_dict(data, ssd_path, text)
+    return scenario_from_file(TomlFile(ssd_path, text, data, ScenarioError, lines={}))
 
 
 def _read_bindings(comp, name, folder, where, warn):

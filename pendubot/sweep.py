@@ -62,7 +62,7 @@ Execution: the submitting process checks everything and computes each distinct d
 workers (a local process pool, or Dask distributed) only load the scenario, set the values and run the master.
 """
 import argparse
-import copy
+import difflib
 import hashlib
 import itertools
 import json
@@ -72,7 +72,6 @@ import socket
 import sys
 import threading
 import time
-import tomllib
 import uuid
 import warnings as _warnings
 import zlib
@@ -82,24 +81,14 @@ from pathlib import Path
 
 from pendubot import DATA_ROOT
 from pendubot.atomic import replacing
+from pendubot.master import bound_problem
 from pendubot.provenance import provenance
-from pendubot.scenario import (DESIGN_KEYS, ScenarioError, load_scenario, read_toml, scenario_from_dict,
-                               unknown_key_message)
+from pendubot import schema
+from pendubot.scenario import ScenarioError, load_scenario, scenario_from_file, whole_steps
+from pendubot.schema import is_kind
+from pendubot.toml_file import TomlFile, key_name
 
-SWEEP_KEYS = {"title", "description", "base", "seed", "timeout_s", "timeseries", "combine", "experiment", "axes",
-              "monte_carlo", "report"}
-AXIS_KEYS = {"values", "linspace", "logspace", "set", "op", "origin", "labels", "default"}
-MC_KEYS = {"runs", "seeds", "parameters", "common_random_numbers"}
-REPORT_KEYS = {"group_by", "metrics", "labels", "plots"}
-COMBINE = ("product", "zip", "one_at_a_time")
-OPS = ("set", "add", "scale")
-DISTRIBUTIONS = {  # name -> allowed parameter sets (one of them)
-    "uniform": ({"low", "high"}, {"relative"}),
-    "normal": ({"mean", "std"}, {"std"}, {"relative_std"}, {"mean", "relative_std"}),
-    "lognormal": ({"sigma"}, {"median", "sigma"}),
-    "choice": ({"values"},),
-}
-DESIGN_TARGETS = DESIGN_KEYS - {"lqr_component", "kalman_component", "plant"}
+DESIGN_TARGETS = set(schema.DESIGN) - {"lqr_component", "kalman_component", "plant"}
 NEEDS_LQR = {"lqr_Q", "lqr_R", "lqr_method"}
 NEEDS_KALMAN = {"Qn", "Rn"}
 DEFAULT_TIMEOUT_S = 120.0
@@ -137,8 +126,7 @@ class Distribution:
 
 @dataclass
 class Sweep:
-    path: Path
-    text: str
+    file: TomlFile
     title: str
     bases: list                 # [(text as written, resolved Path)]
     seed: int = 0
@@ -153,16 +141,18 @@ class Sweep:
     common_random_numbers: bool = True
     report: dict = field(default_factory=dict)
     scenarios: dict = field(default_factory=dict)   # base name -> loaded Scenario (for nominal values and checks)
+    target_keys: dict = field(default_factory=dict)  # target -> where it is written (a key path of the file)
     duplicates: int = 0         # identical runs listed once (set by expand)
 
-    def where(self, needle):
-        for number, line in enumerate(self.text.splitlines(), start=1):
-            if needle in line:
-                return f"{self.path}, line {number}"
-        return str(self.path)
+    @property
+    def path(self):
+        return self.file.path
 
-    def error(self, needle, message):
-        return SweepError(f"{self.where(needle)}: {message}")
+    def error(self, key_path, message):
+        return self.file.error(key_path, message)
+
+    def target_error(self, target, message):
+        return self.file.error(self.target_keys.get(target, ()), message)
 
     @property
     def base_names(self):
@@ -176,244 +166,220 @@ class Sweep:
                           "values": [_row_value(v) for v in a.values], "labels": a.labels,
                           "default": _row_value(a.default) if a.default is not None else None} for a in self.axes],
                 "parameters": [{"target": d.target, "distribution": d.kind, **d.params,
-                                "nominal": {name: _target_info(self, sc, name, d.target, "monte_carlo.parameters")
-                                            ["nominal"] for name, sc in self.scenarios.items()}}
+                                "nominal": {name: _target_info(self, sc, name, d.target)["nominal"]
+                                            for name, sc in self.scenarios.items()}}
                                for d in self.distributions],
                 "seeds": self.seed_targets, "report": self.report}
 
 
 def load_sweep(path):
     """Parse and check a sweep file (and load its base scenarios). Raises SweepError naming the file and key."""
-    path = Path(path)
-    data, text = read_toml(path, SweepError, "the shipped sweeps are in scenarios/sweeps/")
-    sweep = Sweep(path=path.resolve(), text=text, title=str(data.get("title", path.stem)), bases=[])
-    unknown = set(data) - SWEEP_KEYS
-    if unknown:
-        key = sorted(unknown)[0]
-        hint = (" (top-level keys such as base and seed must come before the first [table] header)"
-                if key in SWEEP_KEYS else "")
-        raise sweep.error(key, "top-level key " + unknown_key_message("", key, SWEEP_KEYS)[1:] + hint)
-
-    base = data.get("base")
-    if base is None:
-        raise SweepError(f"{path}: missing base = \"../scenario.toml\" (or a list of scenario files)")
-    for text_b in ([base] if isinstance(base, str) else base if isinstance(base, list) else [None]):
-        if not isinstance(text_b, str):
-            raise sweep.error("base", "base must be a scenario file path or a list of them (relative to this file)")
-        resolved = (sweep.path.parent / text_b).resolve()
+    file = TomlFile.read(path, SweepError, "the shipped sweeps are in scenarios/sweeps/")
+    file.path = file.path.resolve()
+    schema.check(file, schema.SWEEP)
+    data = file.data
+    sweep = Sweep(file=file, title=data.get("title", file.path.stem), bases=[])
+    base = data["base"]
+    for i, text_b in enumerate([base] if isinstance(base, str) else base):
+        key = ("base",) if isinstance(base, str) else ("base", i)
+        resolved = (file.path.parent / text_b).resolve()
         if not resolved.is_file():
-            raise sweep.error(text_b, f"base scenario {text_b!r} not found (looked for {resolved}); give a path "
-                                      "relative to the sweep file")
-        sweep.bases.append((text_b, resolved))
-    names = sweep.base_names
-    if len(set(names)) != len(names):
-        raise sweep.error("base", f"base lists two scenarios with the same file name {names}; rename one")
-    for (text_b, resolved), name in zip(sweep.bases, names):
+            raise file.error(key, f"base scenario {text_b!r} not found (looked for {resolved}); give a path "
+                                  "relative to the sweep file")
         try:
-            sweep.scenarios[name] = load_scenario(resolved)
+            scenario = load_scenario(resolved)
         except ScenarioError as exc:
-            raise sweep.error(text_b, f"base scenario {text_b!r} has a mistake: {exc}") from None
+            raise file.error(key, f"base scenario {text_b!r} has a mistake: {exc}") from None
+        if Path(text_b).stem in sweep.scenarios:
+            raise file.error(key, f"base lists two scenarios with the file name {Path(text_b).stem!r}; rename one")
+        sweep.bases.append((text_b, resolved))
+        sweep.scenarios[Path(text_b).stem] = scenario
+    if not sweep.bases:
+        raise file.error(("base",), "base = [] lists no scenario; give a scenario file or a list of them")
 
-    sweep.seed = _integer(sweep, data, "seed", 0, minimum=0)
-    sweep.timeout_s = _positive(sweep, data, "timeout_s", DEFAULT_TIMEOUT_S)
-    sweep.timeseries = _boolean(sweep, data, "timeseries", False)
+    sweep.seed = data.get("seed", 0)
+    sweep.timeout_s = float(data.get("timeout_s", DEFAULT_TIMEOUT_S))
+    sweep.timeseries = data.get("timeseries", False)
     sweep.combine = data.get("combine", "product")
-    if sweep.combine not in COMBINE:
-        raise sweep.error("combine", f"combine = {sweep.combine!r}; use one of {COMBINE}")
-
-    exp = data.get("experiment", {})
-    if not isinstance(exp, dict) or set(exp) - {"stop_s"}:
-        raise sweep.error("[experiment]", "[experiment] in a sweep file takes only stop_s (every run's stop time)")
-    if "stop_s" in exp:
-        sweep.stop_s = _positive(sweep, exp, "stop_s", None, where="experiment.")
+    stop_s = data.get("experiment", {}).get("stop_s")
+    if stop_s is not None:
+        sweep.stop_s = float(stop_s)
         for name, sc in sweep.scenarios.items():
-            steps = (sweep.stop_s - sc.start_s) / sc.step_s
-            if sweep.stop_s <= sc.start_s or abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-                raise sweep.error("stop_s", f"experiment.stop_s = {sweep.stop_s} is not a whole number of steps of "
-                                            f"{sc.step_s} s after start_s = {sc.start_s} in base {name}")
+            if not whole_steps(sc.start_s, sweep.stop_s, sc.step_s):
+                raise file.error(("experiment", "stop_s"), f"experiment.stop_s = {sweep.stop_s} is not a whole number "
+                                                           f"of steps of {sc.step_s} s after start_s = {sc.start_s} "
+                                                           f"in base {name}")
 
-    axes = data.get("axes", {})
-    if not isinstance(axes, dict):
-        raise sweep.error("axes", "axes must be a table: [axes] \"inst.var\" = [values] or [axes.NAME] values, set")
-    for name, spec in axes.items():
+    for name, spec in data.get("axes", {}).items():
         sweep.axes.append(_parse_axis(sweep, name, spec))
     if sweep.combine == "zip" and len({len(a.values) for a in sweep.axes}) > 1:
-        raise sweep.error("combine", "combine = \"zip\" needs axes of equal length; lengths: "
-                                     + ", ".join(f"{a.name}: {len(a.values)}" for a in sweep.axes))
+        raise file.error(("combine",), "combine = \"zip\" needs axes of equal length; lengths: "
+                                       + ", ".join(f"{a.name}: {len(a.values)}" for a in sweep.axes))
     if sweep.combine == "one_at_a_time":
         for a in sweep.axes:
             if a.default is None:
-                raise sweep.error(a.name, f"axis {a.name}: combine = \"one_at_a_time\" needs default = (the value "
-                                          "held while another axis varies)")
+                raise file.error(("axes", a.name), f"axis {a.name}: combine = \"one_at_a_time\" needs default = (the "
+                                                   "value held while another axis varies)")
 
     mc = data.get("monte_carlo")
     if mc is not None:
-        if not isinstance(mc, dict):
-            raise sweep.error("monte_carlo", "monte_carlo must be a table ([monte_carlo])")
-        for key in sorted(set(mc) - MC_KEYS):
-            raise sweep.error(key, unknown_key_message("monte_carlo", key, MC_KEYS))
-        sweep.mc_runs = _integer(sweep, mc, "runs", None, minimum=1, where="monte_carlo.")
+        sweep.mc_runs = mc["runs"]
         seeds = mc.get("seeds", [])
-        if isinstance(seeds, str):
-            seeds = [seeds]
-        if not isinstance(seeds, list) or not all(isinstance(s, str) for s in seeds):
-            raise sweep.error("seeds", "monte_carlo.seeds must be a list of \"inst.var\" Integer parameters")
-        sweep.seed_targets = [_check_target_syntax(sweep, s, "monte_carlo.seeds") for s in seeds]
-        sweep.common_random_numbers = _boolean(sweep, mc, "common_random_numbers", True, where="monte_carlo.")
-        params = mc.get("parameters", {})
-        if not isinstance(params, dict):
-            raise sweep.error("parameters", "[monte_carlo.parameters] must be a table \"inst.var\" = { distribution = ... }")
-        for target, spec in params.items():
+        for i, target in enumerate([seeds] if isinstance(seeds, str) else seeds):
+            key = ("monte_carlo", "seeds") + (() if isinstance(seeds, str) else (i,))
+            sweep.seed_targets.append(_check_target_syntax(sweep, target, key))
+        sweep.common_random_numbers = mc.get("common_random_numbers", True)
+        for target, spec in mc.get("parameters", {}).items():
             sweep.distributions.append(_parse_distribution(sweep, target, spec))
         if not sweep.seed_targets and not sweep.distributions:
-            raise sweep.error("[monte_carlo]", "[monte_carlo] needs seeds = [...] or [monte_carlo.parameters]: "
+            raise file.error(("monte_carlo",), "[monte_carlo] needs seeds = [...] or [monte_carlo.parameters]: "
                                                "otherwise every draw is the same run")
 
-    report = data.get("report", {})
-    if not isinstance(report, dict) or set(report) - REPORT_KEYS:
-        raise sweep.error("[report]", f"[report] takes {sorted(REPORT_KEYS)}")
-    sweep.report = report
+    sweep.report = data.get("report", {})
+    _check_report(sweep)
     _check_targets(sweep)
     return sweep
 
 
 def _parse_axis(sweep, name, spec):
+    key = ("axes", name)
     if isinstance(spec, list):
         spec = {"values": spec, "set": name}
-    if not isinstance(spec, dict):
-        raise sweep.error(name, f"axis {name}: give a list of values, or a table with values and set")
-    for key in sorted(set(spec) - AXIS_KEYS):
-        raise sweep.error(name, unknown_key_message(f"axes.{name}", key, AXIS_KEYS))
     given = [k for k in ("values", "linspace", "logspace") if k in spec]
     if len(given) != 1:
-        raise sweep.error(name, f"axis {name}: give exactly one of values = [...], linspace = [start, stop, n], "
-                                "logspace = [start_exp, stop_exp, n]")
+        raise sweep.error(key, f"axis {name}: give exactly one of values = [...], linspace = [start, stop, n], "
+                               "logspace = [start_exp, stop_exp, n]")
     if given[0] == "values":
         values = spec["values"]
-        if not isinstance(values, list) or not values:
-            raise sweep.error(name, f"axis {name}: values must be a non-empty list")
+        if not values:
+            raise sweep.error(key, f"axis {name}: values must be a non-empty list")
     else:
         triple = spec[given[0]]
-        if (not isinstance(triple, list) or len(triple) != 3 or not all(_is_number(v) for v in triple)
-                or not isinstance(triple[2], int) or triple[2] < 1):
-            raise sweep.error(name, f"axis {name}: {given[0]} = [start, stop, n] with numbers and an integer n >= 1")
+        if (len(triple) != 3 or not all(is_kind(v, "number") for v in triple) or not is_kind(triple[2], "integer")
+                or triple[2] < 1):
+            raise sweep.error(key + (given[0],), f"axis {name}: {given[0]} = [start, stop, n] with numbers and an "
+                                                 "integer n >= 1")
         import numpy as np
         fn = np.linspace if given[0] == "linspace" else np.logspace
         values = [float(f"{v:.12g}") for v in fn(triple[0], triple[1], triple[2])]   # 0.03, not 0.030000000000000002
-    if all(_is_number(v) for v in values) and any(isinstance(v, float) for v in values):
+    numeric = all(is_kind(v, "number") for v in values)
+    if numeric and any(isinstance(v, float) for v in values):
         values = [float(v) for v in values]
     targets = spec.get("set", name)
-    targets = [targets] if isinstance(targets, str) else targets
-    if not isinstance(targets, list) or not targets or not all(isinstance(t, str) for t in targets):
-        raise sweep.error(name, f"axis {name}: set must be a target \"inst.var\" or a list of targets")
-    targets = [_check_target_syntax(sweep, t, f"axis {name}") for t in targets]
+    many = isinstance(targets, list)
+    if many and not targets:
+        raise sweep.error(key + ("set",), f"axis {name}: set = [] names no target; give \"inst.var\" or a list")
+    targets = [_check_target_syntax(sweep, t, key + (("set", i) if many else ()))
+               for i, t in enumerate(targets if many else [targets])]
     op = spec.get("op", "set")
-    if op not in OPS:
-        raise sweep.error(name, f"axis {name}: op = {op!r}; use one of {OPS}")
     origin = spec.get("origin")
-    if origin is not None and (op == "set" or not _is_number(origin)):
-        raise sweep.error("origin", f"axis {name}: origin must be a number and needs op = \"add\" or \"scale\"")
-    if op != "set" and not all(_is_number(v) for v in values):
-        raise sweep.error(name, f"axis {name}: op = {op!r} needs numeric values")
+    if origin is not None and op == "set":
+        raise sweep.error(key + ("origin",), f"axis {name}: origin needs op = \"add\" or \"scale\"")
+    if op != "set" and not numeric:
+        raise sweep.error(key, f"axis {name}: op = {op!r} needs numeric values")
     labels = spec.get("labels")
-    if labels is not None and (not isinstance(labels, list) or len(labels) != len(values)
-                               or not all(isinstance(x, str) for x in labels) or len(set(labels)) != len(labels)):
-        raise sweep.error("labels", f"axis {name}: labels must be {len(values)} distinct strings, one per value")
+    if labels is not None and (len(labels) != len(values) or len(set(labels)) != len(labels)):
+        raise sweep.error(key + ("labels",), f"axis {name}: labels must be {len(values)} distinct strings, one per "
+                                             "value")
     default = spec.get("default")
     if default is not None and default not in values:
-        raise sweep.error("default", f"axis {name}: default = {default!r} must be one of its values")
+        raise sweep.error(key + ("default",), f"axis {name}: default = {default!r} must be one of its values")
     if len({json.dumps(v) for v in values}) != len(values):
-        raise sweep.error(name, f"axis {name}: a value is listed twice; give each value once")
+        raise sweep.error(key, f"axis {name}: a value is listed twice; give each value once")
     return Axis(name, targets, values, op, origin, labels, default)
 
 
 def _parse_distribution(sweep, target, spec):
-    target = _check_target_syntax(sweep, target, "monte_carlo.parameters")
-    if not isinstance(spec, dict) or "distribution" not in spec:
-        raise sweep.error(target, f"monte_carlo.parameters.{target}: give {{ distribution = \"uniform\", ... }}; "
-                                  f"distributions: {sorted(DISTRIBUTIONS)}")
+    key = ("monte_carlo", "parameters", target)
+    target = _check_target_syntax(sweep, target, key)
+    where = f"monte_carlo.parameters.{target}"
     kind = spec["distribution"]
-    if kind not in DISTRIBUTIONS:
-        raise sweep.error(target, f"monte_carlo.parameters.{target}: unknown distribution {kind!r}; use one of "
-                                  f"{sorted(DISTRIBUTIONS)}")
     params = {k: v for k, v in spec.items() if k != "distribution"}
-    if set(params) not in DISTRIBUTIONS[kind]:
-        allowed = " or ".join("{" + ", ".join(sorted(s)) + "}" for s in DISTRIBUTIONS[kind])
-        raise sweep.error(target, f"monte_carlo.parameters.{target}: a {kind} distribution takes {allowed}, "
-                                  f"not {sorted(params)}")
-    for key, value in params.items():
-        ok = (isinstance(value, list) and value) if key == "values" else _is_number(value)
-        if not ok:
-            raise sweep.error(target, f"monte_carlo.parameters.{target}.{key} = {value!r} must be "
-                                      f"{'a non-empty list' if key == 'values' else 'a finite number'}")
+    if set(params) not in schema.DISTRIBUTIONS[kind]:
+        allowed = " or ".join("{" + ", ".join(sorted(s)) + "}" for s in schema.DISTRIBUTIONS[kind])
+        raise sweep.error(key, f"{where}: a {kind} distribution takes {allowed}, not {sorted(params)}")
+    if "values" in params and not params["values"]:
+        raise sweep.error(key + ("values",), f"{where}.values must be a non-empty list")
     if kind == "uniform" and "low" in params and not params["low"] < params["high"]:
-        raise sweep.error(target, f"monte_carlo.parameters.{target}: low must be below high")
-    for key in ("relative", "std", "relative_std", "sigma"):
-        if key in params and not params[key] >= 0:
-            raise sweep.error(target, f"monte_carlo.parameters.{target}.{key} must not be negative")
+        raise sweep.error(key, f"{where}: low must be below high")
     if kind == "uniform" and "relative" in params and not params["relative"] < 1:
-        raise sweep.error(target, f"monte_carlo.parameters.{target}.relative = {params['relative']} must be < 1 "
-                                  "(a fraction of the nominal value, e.g. 0.25 for plus or minus 25 percent)")
+        raise sweep.error(key + ("relative",), f"{where}.relative = {params['relative']} must be < 1 (a fraction "
+                                               "of the nominal value, e.g. 0.25 for plus or minus 25 percent)")
     return Distribution(target, kind, params)
 
 
-def _check_target_syntax(sweep, target, where):
+def _check_report(sweep):
+    """Plots name axes and parameters of this sweep (checked now, not after the runs)."""
+    known = {"axes": [a.name for a in sweep.axes], "parameters": [d.target for d in sweep.distributions]}
+    for i, plot in enumerate(sweep.report.get("plots", [])):
+        named = [(("x",), plot["x"], "axes")] if "x" in plot else []
+        named += [((key, j), name, key) for key in known for j, name in enumerate(plot.get(key, []))]
+        for key, name, kind in named:
+            if name not in known[kind]:
+                raise sweep.error(("report", "plots", i) + key, f"report.plots[{i}] names {name!r}, not one of this "
+                                                                f"sweep's {kind}: {known[kind]}")
+
+
+def _check_target_syntax(sweep, target, key):
+    where = key_name(key)
+    sweep.target_keys.setdefault(target, key)
     if target.startswith("design."):
-        key = target[len("design."):]
-        if key.startswith("plant."):
-            from plant_src.pendubot_dynamics import PAPER_PARAMETERS
-            name = key[len("plant."):]
-            allowed = set(PAPER_PARAMETERS) | {"b1", "b2"}
-            if name not in allowed:
-                raise sweep.error(target, f"{where}: {target}: design.plant takes {sorted(allowed)}")
-        elif key not in DESIGN_TARGETS:
-            raise sweep.error(target, f"{where}: {target} is not a design setting a sweep can vary; use "
-                                      f"design.{{{', '.join(sorted(DESIGN_TARGETS))}}} or design.plant.NAME")
+        name = target[len("design."):]
+        if name.startswith("plant."):
+            allowed = set(schema.DESIGN["plant"].keys)
+            if name[len("plant."):] not in allowed:
+                raise sweep.error(key, f"{where}: {target}: design.plant takes {sorted(allowed)}")
+        elif name not in DESIGN_TARGETS:
+            raise sweep.error(key, f"{where}: {target} is not a design setting a sweep can vary; use "
+                                   f"design.{{{', '.join(sorted(DESIGN_TARGETS))}}} or design.plant.NAME")
         return target
     inst, _, var = target.partition(".")
     if not inst or not var:
-        raise sweep.error(target, f"{where}: {target!r} must be \"inst.var\", \"design.KEY\" or \"design.plant.NAME\"")
+        raise sweep.error(key, f"{where}: {target!r} must be \"inst.var\", \"design.KEY\" or \"design.plant.NAME\"")
     return target
 
 
 def _check_targets(sweep):
     """Every target exists in every base scenario (seeds: in at least one) and has a usable nominal value."""
     seen = {}
-    for where, target in ([(f"axis {a.name}", t) for a in sweep.axes for t in a.targets]
-                          + [("monte_carlo.parameters", d.target) for d in sweep.distributions]):
+    for key, target in ([(("axes", a.name), t) for a in sweep.axes for t in a.targets]
+                        + [(("monte_carlo", "parameters", d.target), d.target) for d in sweep.distributions]):
         if target in seen:
-            raise sweep.error(target, f"{where}: {target} is already set by {seen[target]}; set each target once")
-        seen[target] = where
+            raise sweep.target_error(target, f"{key_name(key)}: {target} is already set by {key_name(seen[target])};"
+                                             " set each target once")
+        seen[target] = key
         for name, sc in sweep.scenarios.items():
-            _target_info(sweep, sc, name, target, where)
+            _target_info(sweep, sc, name, target)
     for target in sweep.seed_targets:
         if target in seen:
-            raise sweep.error(target, f"monte_carlo.seeds: {target} is already set by {seen[target]}")
-        infos = [_target_info(sweep, sc, name, target, "monte_carlo.seeds", optional=True)
-                 for name, sc in sweep.scenarios.items()]
+            raise sweep.target_error(target, f"monte_carlo.seeds: {target} is already set by "
+                                             f"{key_name(seen[target])}")
+        infos = [_target_info(sweep, sc, name, target, optional=True) for name, sc in sweep.scenarios.items()]
         if not any(infos):
-            raise sweep.error(target, f"monte_carlo.seeds: no base scenario has a component "
-                                      f"{target.split('.')[0]!r}")
+            raise sweep.target_error(target, f"monte_carlo.seeds: no base scenario has a component "
+                                             f"{target.split('.')[0]!r}")
         for info in infos:
             if info and info["type"] not in ("Integer", "Enumeration"):
-                raise sweep.error(target, f"monte_carlo.seeds: {target} is {info['type']}, a seed must be Integer")
+                raise sweep.target_error(target, f"monte_carlo.seeds: {target} is {info['type']}, a seed must be "
+                                                 "Integer")
 
 
-def _target_info(sweep, scenario, base_name, target, where, optional=False):
+def _target_info(sweep, scenario, base_name, target, optional=False):
     """{'type', 'nominal'} of a target in a base; None if optional and its component is missing."""
+    where = key_name(sweep.target_keys.get(target, ()))
     if target.startswith("design."):
         key = target[len("design."):]
         d = scenario.design
         if key in NEEDS_LQR and "lqr_component" not in d:
-            raise sweep.error(target, f"{where}: {target}: base {base_name} has no design.lqr_component, so its LQR "
-                                      "weights are not designed; remove the base or the target")
+            raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no design.lqr_component, so "
+                                             "its LQR weights are not designed; remove the base or the target")
         if key in NEEDS_KALMAN and "kalman_component" not in d:
-            raise sweep.error(target, f"{where}: {target}: base {base_name} has no design.kalman_component; "
-                                      "remove the base or the target")
+            raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no design.kalman_component; "
+                                             "remove the base or the target")
         if key.startswith("plant."):
             from plant_src.pendubot_dynamics import PAPER_PARAMETERS
             if not d:
-                raise sweep.error(target, f"{where}: {target}: base {base_name} has no [design] block")
+                raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no [design] block")
             name = key[len("plant."):]
             return {"type": "Real", "nominal": float(d.get("plant", {}).get(name, PAPER_PARAMETERS.get(name, 0.0)))}
         from pendubot import design as design_mod
@@ -425,19 +391,21 @@ def _target_info(sweep, scenario, base_name, target, where, optional=False):
     if inst not in scenario.components:
         if optional:
             return None
-        raise sweep.error(target, f"{where}: {target}: base {base_name} has no component {inst!r}; its components: "
-                                  f"{sorted(scenario.components)}")
+        raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no component {inst!r}; its "
+                                         f"components: {sorted(scenario.components)}")
     variables = _fmu_variables(scenario.components[inst].fmu)
     if var not in variables:
-        close = [n for n in variables if n.lower() == var.lower()]
+        close = [n for n in variables if n.lower() == var.lower()] or difflib.get_close_matches(var, list(variables),
+                                                                                                 n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise sweep.error(target, f"{where}: {target}: component {inst} ({scenario.components[inst].fmu.name}) has "
-                                  f"no variable {var!r}{hint}")
+        raise sweep.target_error(target, f"{where}: {target}: component {inst} ({scenario.components[inst].fmu.name})"
+                                         f" has no variable {var!r}{hint}")
     v = variables[var]
     if v["causality"] not in ("parameter", "input"):
-        raise sweep.error(target, f"{where}: {target} is {v['causality']}; a sweep sets parameters and inputs only")
+        raise sweep.target_error(target, f"{where}: {target} is {v['causality']}; a sweep sets parameters and "
+                                         "inputs only")
     nominal = scenario.components[inst].values.get(var, v["start"])
-    return {"type": v["type"], "nominal": nominal}
+    return {"type": v["type"], "nominal": nominal, "variable": v["variable"]}
 
 
 _FMU_VARIABLES = {}
@@ -454,36 +422,9 @@ def _fmu_variables(fmu_path):
             if start is not None:
                 start = {"Real": float, "Integer": int, "Enumeration": int,
                          "Boolean": lambda s: s in ("true", "1", True)}.get(v.type, str)(start)
-            out[v.name] = {"type": v.type, "causality": v.causality, "start": start}
+            out[v.name] = {"type": v.type, "causality": v.causality, "start": start, "variable": v}
         _FMU_VARIABLES[key] = out
     return _FMU_VARIABLES[key]
-
-
-def _is_number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _integer(sweep, table, key, default, minimum=None, where=""):
-    value = table.get(key, default)
-    if value is None:
-        raise sweep.error(key, f"{where}{key} is missing")
-    if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
-        raise sweep.error(key, f"{where}{key} = {value!r} must be an integer >= {minimum}")
-    return value
-
-
-def _positive(sweep, table, key, default, where=""):
-    value = table.get(key, default)
-    if not _is_number(value) or not value > 0:
-        raise sweep.error(key, f"{where}{key} = {value!r} must be a positive number (seconds)")
-    return float(value)
-
-
-def _boolean(sweep, table, key, default, where=""):
-    value = table.get(key, default)
-    if not isinstance(value, bool):
-        raise sweep.error(key, f"{where}{key} = {value!r} must be true or false")
-    return value
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -534,19 +475,23 @@ def expand(sweep):
                 for axis, i in point:
                     axes_row[axis.name] = axis.label(i)
                     for target in axis.targets:
-                        info = _target_info(sweep, scenario, base_name, target, f"axis {axis.name}")
-                        value = _apply_op(sweep, axis, axis.values[i], info["nominal"], target)
-                        _put(sweep, overrides, design, target, _coerce(sweep, value, info, target))
+                        info = _target_info(sweep, scenario, base_name, target)
+                        value = _coerce(sweep, _apply_op(sweep, axis, axis.values[i], info["nominal"], target),
+                                        info, target)
+                        if "variable" in info and bound_problem(info["variable"], value):
+                            raise sweep.target_error(target, f"axis {axis.name}: "
+                                                             f"{bound_problem(info['variable'], value)}")
+                        _put(sweep, overrides, design, target, value)
                 seed = None
                 if draw is not None:
                     key = draw if sweep.common_random_numbers else len(specs) + duplicates
                     seed = _derive_seed(sweep.seed, key)
                     for target in sweep.seed_targets:
-                        info = _target_info(sweep, scenario, base_name, target, "monte_carlo.seeds", optional=True)
+                        info = _target_info(sweep, scenario, base_name, target, optional=True)
                         if info is not None:
                             overrides[target] = _derive_seed(sweep.seed, key, 0, target)
                     for dist in sweep.distributions:
-                        info = _target_info(sweep, scenario, base_name, dist.target, "monte_carlo.parameters")
+                        info = _target_info(sweep, scenario, base_name, dist.target)
                         value = _draw(sweep, dist, info["nominal"], _derive_rng(sweep.seed, key, 1, dist.target))
                         _put(sweep, overrides, design, dist.target, _coerce(sweep, value, info, dist.target))
                 identity = {"base": base_text, "base_sha256": base_sha, "set": overrides, "design": design,
@@ -591,7 +536,7 @@ def _apply_op(sweep, axis, value, nominal, target):
         return value
     origin = axis.origin if axis.origin is not None else nominal
     if origin is None or isinstance(origin, str):
-        raise sweep.error(axis.name, f"axis {axis.name}: {target} has no numeric nominal value; give origin =")
+        raise sweep.error(("axes", axis.name), f"axis {axis.name}: {target} has no numeric nominal value; give origin =")
     if isinstance(origin, list):  # design weights given as diagonals: elementwise
         return [o + value if axis.op == "add" else o * value for o in origin]
     return origin + value if axis.op == "add" else origin * value
@@ -609,16 +554,16 @@ def _coerce(sweep, value, info, target):
     if kind == "design":
         return value
     if kind == "Real":
-        if not _is_number(value):
-            raise sweep.error(target, f"{target} is Real; {value!r} is not a finite number")
+        if not is_kind(value, "number"):
+            raise sweep.target_error(target, f"{target} is Real; {value!r} is not a finite number")
         return float(value)
     if kind in ("Integer", "Enumeration"):
-        if not _is_number(value) or float(value) != int(value):
-            raise sweep.error(target, f"{target} is Integer; {value!r} is not a whole number")
+        if not is_kind(value, "number") or float(value) != int(value):
+            raise sweep.target_error(target, f"{target} is Integer; {value!r} is not a whole number")
         return int(value)
     if kind == "Boolean":
         if not isinstance(value, bool):
-            raise sweep.error(target, f"{target} is Boolean; give true or false, not {value!r}")
+            raise sweep.target_error(target, f"{target} is Boolean; give true or false, not {value!r}")
         return value
     return str(value)
 
@@ -645,8 +590,8 @@ def _draw(sweep, dist, nominal, rng):
     p = dist.params
     needs_nominal = (dist.kind == "uniform" and "relative" in p) or "relative_std" in p or (
         dist.kind == "normal" and "mean" not in p) or (dist.kind == "lognormal" and "median" not in p)
-    if needs_nominal and not _is_number(nominal):
-        raise sweep.error(dist.target, f"monte_carlo.parameters.{dist.target}: no numeric nominal value; give "
+    if needs_nominal and not is_kind(nominal, "number"):
+        raise sweep.target_error(dist.target, f"monte_carlo.parameters.{dist.target}: no numeric nominal value; give "
                                        "absolute parameters (low/high, mean/std, median)")
     if dist.kind == "uniform":
         if "relative" in p:
@@ -719,13 +664,12 @@ def _build_scenario(spec, cache=True):
     mtime = path.stat().st_mtime_ns
     entry = _CACHE["scenarios"].get(key)
     if entry is None or entry[0] != mtime:
-        text = path.read_text()
-        entry = (mtime, tomllib.loads(text), text)
+        entry = (mtime, TomlFile.read(path, ScenarioError, "the sweep's base scenario is gone"))
         _CACHE["scenarios"][key] = entry
-    scenario = scenario_from_dict(copy.deepcopy(entry[1]), path, entry[2], spec.overrides)
+    scenario = scenario_from_file(entry[1], spec.overrides)
     if spec.stop_s is not None:
         scenario.stop_s = float(spec.stop_s)
-    design = copy.deepcopy(scenario.design)
+    design = scenario.design   # a copy of its own: scenario_from_file copies the file data
     for name, value in spec.design.items():
         if name.startswith("plant."):
             design.setdefault("plant", {})[name[len("plant."):]] = value
@@ -1426,7 +1370,7 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
 
 
 def _write_manifest(out, sweep, specs):
-    manifest = {"sweep_file": str(sweep.path), "sweep_sha256": hashlib.sha256(sweep.text.encode()).hexdigest(),
+    manifest = {"sweep_file": str(sweep.path), "sweep_sha256": hashlib.sha256(sweep.file.text.encode()).hexdigest(),
                 "bases": {name: str(path) for name, (_, path) in zip(sweep.base_names, sweep.bases)},
                 "runs": len(specs), "meta": sweep.meta(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                 "provenance": provenance()}

@@ -32,16 +32,17 @@ class PendubotPlant(Fmi2Slave):
             self.real(name, 0.0, "output", text, unit, getter=self._state_getter(name))
         self.real("energy", 0.0, "output", "total mechanical energy, zero with both links horizontal at rest", "J",
                   getter=lambda: dyn.total_energy(self._params(), self._current_state()))
-        for name, unit, text in PHYSICAL:
-            self.real(name, dyn.PAPER_PARAMETERS[name], "parameter", text, unit)
-        self.real("b1", 0.0, "parameter", "viscous friction at joint 1", "N.m.s/rad")
-        self.real("b2", 0.0, "parameter", "viscous friction at joint 2", "N.m.s/rad")
-        self.real("tau_max", 1000.0, "parameter", "torque limit: tau is clipped to [-tau_max, tau_max]", "N.m")
+        for name, unit, text in PHYSICAL:   # min 0: masses, lengths and inertias must be > 0, g >= 0
+            self.real(name, dyn.PAPER_PARAMETERS[name], "parameter", text, unit, minimum=0.0)
+        self.real("b1", 0.0, "parameter", "viscous friction at joint 1", "N.m.s/rad", minimum=0.0)
+        self.real("b2", 0.0, "parameter", "viscous friction at joint 2", "N.m.s/rad", minimum=0.0)
+        self.real("tau_max", 1000.0, "parameter", "torque limit: tau is clipped to [-tau_max, tau_max]", "N.m",
+                  minimum=0.0)
         for name, start, unit in (("q1_0", math.pi / 2, "rad"), ("q2_0", 0.0, "rad"),
                                   ("qd1_0", 0.0, "rad/s"), ("qd2_0", 0.0, "rad/s")):
             self.real(name, start, "parameter", f"initial value of {name[:-2]}", unit, variability="fixed")
         self.integer("substeps", 10, "parameter", f"RK4 substeps per communication step (1 to {MAX_SUBSTEPS})",
-                     variability="fixed")
+                     variability="fixed", minimum=1, maximum=MAX_SUBSTEPS)
         self._s = self._initial_state()
         self.refresh_outputs()
 

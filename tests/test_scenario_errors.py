@@ -269,3 +269,24 @@ def test_a_design_that_cannot_be_computed_names_the_file_and_the_step(tmp_path):
     with pytest.raises(ScenarioError, match=r"the \[design\] block cannot be computed with Ts_s = 10 s") as info:
         run_scenario(path, warn=lambda m: None)
     assert str(path) in str(info.value) and ", line " in str(info.value)
+
+
+def test_a_repeated_connection_points_at_the_repeat(tmp_path):
+    msg = check(tmp_path, "connected twice", connections=LOOP + ['"plant.q1 -> lqr.q1"'])
+    path = tmp_path / "s.toml"
+    line = int(msg.split(", line ")[1].split(":")[0])
+    assert line == len(BASE.split("CONNECTIONS")[0].splitlines()) + len(LOOP), (line, path.read_text())
+
+
+def test_a_mistake_in_the_second_event_points_at_the_second_event(tmp_path):
+    event = '[[events]]\nat_s = 0.1\nvariable = "plant.tau"\n{}\n'
+    msg = check(tmp_path, r"events\[1\].ad is unknown", extra=event.format("add = 0.1") + event.format("ad = 0.2"))
+    assert _line_of(msg, tmp_path) == "ad = 0.2"
+
+
+def test_a_value_outside_the_fmus_declared_range_is_refused_before_running(tmp_path):
+    # the ranges are the FMUs' min/max attributes: variances >= 0, 1 <= substeps <= 1000 (modelDescription.xml)
+    msg = check(tmp_path, r"variance1 = -0.001 must be >= 0 \(the FMU's declared min/max\)",
+                extra='[components.noise.values]\nvariance1 = -0.001\n')
+    assert _line_of(msg, tmp_path) == "variance1 = -0.001"
+    check(tmp_path, r"substeps = 0 must be in \[1, 1000\]", extra='[components.plant.values]\nsubsteps = 0\n')

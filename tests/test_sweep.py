@@ -59,12 +59,19 @@ seeds = ["noise.seed"]
     ('base = "@S/lqr_nominal.toml"\n[axes]\n"design.Rn" = [[0.1, 0.1]]\n', r"has no design\.kalman_component"),
     ('base = "@S/lqg.toml"\n[axes]\n"design.lqr_X" = [1]\n', r"not a design setting"),
     ('base = "@S/lqg.toml"\n[monte_carlo]\nruns = 3\n[monte_carlo.parameters]\n'
-     '"plant.m1" = { distribution = "gauss", std = 1 }\n', r"line 5: .*unknown distribution 'gauss'"),
+     '"plant.m1" = { distribution = "gauss", std = 1 }\n', r"line 5: .*distribution = 'gauss' is not known; use one of 'choice'"),
     ('base = "@S/lqg.toml"\n[monte_carlo]\nruns = 3\n[monte_carlo.parameters]\n'
      '"plant.m1" = { distribution = "uniform", low = 1 }\n', r"takes \{high, low\} or \{relative\}"),
     ('base = "@S/lqg.toml"\n[monte_carlo]\nruns = 3\nseeds = ["plant.m1"]\n', r"plant\.m1 is Real, a seed must be Integer"),
     ('base = "@S/lqg.toml"\ncombine = "one_at_a_time"\n[axes]\n"plant.m1" = [0.1, 0.2]\n', r"needs default"),
     ('base = "@S/lqg.toml"\n[axes]\n"noise.seed" = [1.5]\n', r"noise\.seed is Integer; 1\.5 is not a whole number"),
+    ('base = "@S/lqg.toml"\n[axes]\n"noise.variance1" = [1e-3, -1e-3]\n',
+     r"line 3: axis noise.variance1: variance1 = -0.001 must be >= 0"),
+    ('base = "@S/lqg.toml"\n[axes]\nq = { values = [0.1], set = "plant.q1_0" }\n[[report.plots]]\nx = "p"\n',
+     r"line 5: report.plots\[0\] names 'p', not one of this sweep's axes: \['q'\]"),
+    ('base = "@S/lqg.toml"\n[[report.plots]]\nkind = "vs-axis"\n', r"line 3: report.plots\[0\].kind = 'vs-axis' is not known"),
+    ('base = []\n', r"line 1: base = \[\] lists no scenario"),
+    ('base = "@S/lqg.toml"\n[experiment]\nstop_s = 1.005\n', r"line 3: experiment.stop_s = 1.005 is not a whole number"),
 ])
 def test_bad_sweep_files_are_refused_naming_file_and_key(tmp_path, text, message):
     path = write_sweep(tmp_path, text)
@@ -159,7 +166,7 @@ base = "@S/lqr_nominal.toml"
 [experiment]
 stop_s = 0.2
 [axes]
-"plant.m1" = [0.1, -1.0, 0.08]
+"plant.m1" = [0.1, 0.0, 0.08]   # 0 is inside the declared min (0) but the FMU needs m1 > 0
 """
     result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", workers=0, progress=False,
                           timeseries=True)
@@ -170,11 +177,11 @@ stop_s = 0.2
     assert "plant.q1" in series.column_names
     bad = rows[1]
     assert bad["error_kind"] == "fmu_error" and bad["success"] is False
-    assert "exitInitializationMode" in bad["error"] and "m1 = -1.0 must be positive" in bad["error"]
-    assert bad["set.plant.m1"] == -1.0
+    assert "exitInitializationMode" in bad["error"] and "m1 = 0.0 must be positive" in bad["error"]
+    assert bad["set.plant.m1"] == 0.0
     assert rows[0]["success"] and rows[0]["steps"] == 21 and rows[0]["metric.balanced"]
     summary = {r["plant.m1"]: r for r in result.summary}
-    assert summary[-1.0]["failed"] == 1 and summary[-1.0]["success_rate"] == 0.0
+    assert summary[0.0]["failed"] == 1 and summary[0.0]["success_rate"] == 0.0
     assert (tmp_path / "out" / "summary.csv").is_file() and result.files[-1].suffix == ".png"
 
     # the timeout, on a clock that advances 0.01 s per reading (the runner's Deadline reads it at every point),
