@@ -36,6 +36,7 @@ import numpy as np
 
 from pendubot import ROOT
 from pendubot import sweep as sw
+from pendubot.sweep import worker as sweep_worker
 from pendubot.runner import apply_design, compute_metrics, run_scenario
 from pendubot.scenario import load_scenario
 
@@ -146,13 +147,13 @@ def run_costs(repeats):
         t0 = time.perf_counter()
         sw.run_spec(spec)
         cached.append(time.perf_counter() - t0)
-        sw._CACHE["designs"].clear()
+        sweep_worker._CACHE["designs"].clear()   # the per-process design cache: measure without it
         t0 = time.perf_counter()
         sw.run_spec(spec)
         uncached.append(time.perf_counter() - t0)
     loads = []
     for _ in range(repeats):
-        scenario = sw._build_scenario(specs[0])
+        scenario = sw.build_scenario(specs[0])
         t0 = time.perf_counter()
         master = Master(scenario, warn=lambda m: None)
         for inst in master.instances.values():

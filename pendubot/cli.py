@@ -125,7 +125,7 @@ def main(argv=None):
     p.add_argument("-o", "--out", required=True, help="the .ssp file to write")
     p.add_argument("--set", action="append", metavar="INST.VAR=VALUE", help="override a parameter or start value")
     p.set_defaults(func=cmd_export_ssp)
-    from pendubot import sweep as sweep_cmd
+    from pendubot.sweep import cli as sweep_cmd
     p = sub.add_parser("sweep", help="run a sweep file (grids, Monte Carlo) in parallel; one Parquet row per run")
     sweep_cmd.add_arguments(p)
     p.set_defaults(func=sweep_cmd.cmd_sweep)

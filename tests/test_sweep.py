@@ -1,4 +1,4 @@
-"""Scenario sweeps (pendubot/sweep.py): parsing, expansion, failures kept, resume, same results on every backend.
+"""Scenario sweeps (pendubot/sweep/): parsing, expansion, failures kept, resume, same results on every backend.
 
 Runs are shortened to a few tenths of a second ([experiment] stop_s) so the whole file stays well under a minute.
 The Dask test uses a real LocalCluster with 2 worker processes on this machine, addressed like a remote scheduler.
@@ -148,14 +148,14 @@ def test_design_weight_axis_recomputes_the_gain_with_python_control(tmp_path):
     assert len(specs) == 4
     from plant_src.pendubot_dynamics import PendubotParameters
     for spec in specs:
-        scenario = sw._build_scenario(spec)
+        scenario = sw.build_scenario(spec)
         A, B = design.linear_model(PendubotParameters.paper(m1=spec.design["plant.m1"]))
         K = design.lqr_gain(A, B, design.PAPER_LQR_Q, np.array([[spec.design["lqr_R"]]])).ravel()
         got = [scenario.components["lqr"].values[f"K{i}"] for i in range(1, 5)]
         np.testing.assert_allclose(got, K, rtol=1e-12)
     assert specs[0].design == {"lqr_R": 1.0, "plant.m1": 0.1}
     # the paper's K (README) for the nominal weights
-    np.testing.assert_allclose([sw._build_scenario(specs[0]).components["lqr"].values[f"K{i}"] for i in range(1, 5)],
+    np.testing.assert_allclose([sw.build_scenario(specs[0]).components["lqr"].values[f"K{i}"] for i in range(1, 5)],
                                [-59.8531, -38.7811, -59.8290, -37.1507], rtol=1e-5)
 
 

@@ -1,0 +1,255 @@
+"""Executors: inline, a local process pool, Dask distributed. Each runs RunSpecs and yields rows as runs finish;
+a run that crashes its worker or runs past its timeout becomes a failed row, the others go on."""
+import os
+import time
+from collections import deque
+
+from pendubot.sweep.spec import SweepError
+from pendubot.sweep.worker import failed_row, run_spec, worker_init
+
+
+class InlineExecutor:
+    """workers = 0: every run in this process, one after the other (debugging; no hard timeout)."""
+
+    def describe(self):
+        return "this process (no workers)"
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def run(self, specs, fn=run_spec):
+        for spec in specs:
+            yield fn(spec)
+
+
+class LocalPoolExecutor:
+    """A local process pool (concurrent.futures), one run per worker at a time. Workers start with 'forkserver'
+    (Linux) or 'spawn': never forked from a process that has loaded an FMU.
+
+    A worker that dies (a crash in an FMU) breaks the pool: the runs it held are rerun one at a time in a fresh pool,
+    and the one that kills its worker again is recorded as failed (error_kind "crash"). A run that gives no answer
+    within its timeout plus a grace period (it hangs inside an FMU call, where the in-run deadline cannot act) has
+    its worker killed and is recorded as failed (error_kind "timeout"). Every recycle_after runs per worker the pool
+    is drained and started afresh: loading and freeing FMUs leaks about 0.1 MB per run in the worker."""
+
+    def __init__(self, workers=None, start_method=None, grace_s=None, recycle_after=200):
+        self.workers = max(1, int(workers or os.cpu_count() or 1))
+        self.recycle_after = recycle_after   # runs per worker, then fresh workers (bounds slow memory growth)
+        self.started_in_pool = 0
+        import multiprocessing
+        methods = multiprocessing.get_all_start_methods()
+        self.start_method = start_method or ("forkserver" if "forkserver" in methods else "spawn")
+        self.grace_s = grace_s
+        self.pool = None
+
+    def describe(self):
+        return f"a local process pool of {self.workers} worker(s) ({self.start_method})"
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._stop(kill=exc[0] is not None)
+        return False
+
+    def _new_pool(self):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        ctx = multiprocessing.get_context(self.start_method)
+        if self.start_method == "forkserver":
+            ctx.set_forkserver_preload(["pendubot.runner"])   # numpy, fmpy: imported once, before any FMU loads
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=worker_init)
+        self.started_in_pool = 0
+
+    def _stop(self, kill=False):
+        if self.pool is None:
+            return
+        if kill:
+            for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+                try:
+                    proc.kill()
+                except Exception:
+                    pass
+        self.pool.shutdown(wait=not kill, cancel_futures=True)
+        self.pool = None
+
+    def run(self, specs, fn=run_spec):
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
+        pending, suspects, inflight = deque(specs), deque(), {}
+
+        def fill():   # suspects of a crash run alone, one at a time; otherwise one run per worker
+            if self.recycle_after and self.started_in_pool >= self.recycle_after * self.workers:
+                if inflight:
+                    return   # let the pool drain, then start fresh workers
+                self._stop()
+                self._new_pool()
+            isolating = bool(suspects)
+            while len(inflight) < (1 if isolating else self.workers) and (suspects or (pending and not isolating)):
+                self.started_in_pool += 1
+                spec = suspects.popleft() if suspects else pending.popleft()
+                future = self.pool.submit(fn, spec)   # may wait for a worker process to start
+                inflight[future] = (spec, time.perf_counter(), isolating)
+
+        self._new_pool()
+        while pending or suspects or inflight:
+            fill()
+            done, _ = wait(list(inflight), timeout=0.5, return_when=FIRST_COMPLETED)
+            ready, broken = [], False
+            for future in done:
+                spec, _, alone = inflight.pop(future)
+                try:
+                    ready.append(future.result())
+                except BrokenProcessPool:
+                    broken = True
+                    if alone:
+                        ready.append(failed_row(spec, "worker process died while running this run, also when run "
+                                                       "alone (a crash inside an FMU or the interpreter)", "crash"))
+                    else:
+                        suspects.append(spec)
+                except Exception as exc:   # e.g. the spec or the row could not be pickled
+                    ready.append(failed_row(spec, f"worker error: {type(exc).__name__}: {exc}", "exception"))
+            now = time.perf_counter()
+            overdue = [f for f, (spec, t0, _) in inflight.items()
+                       if spec.timeout_s and now - t0 > spec.timeout_s + self._grace(spec)]
+            for future in overdue:
+                spec, t0, _ = inflight.pop(future)
+                ready.append(failed_row(spec, f"timeout: no answer after {now - t0:.0f} s (limit {spec.timeout_s:g} "
+                                               "s); the run hung inside an FMU call and its worker was killed",
+                                         "timeout"))
+            if broken or overdue:   # the pool is gone (or must go): its other runs are run again
+                for spec, _, alone in inflight.values():
+                    if broken:
+                        suspects.append(spec)
+                    else:
+                        (suspects if alone else pending).appendleft(spec)
+                inflight.clear()
+                self._stop(kill=True)
+                self._new_pool()
+            else:   # refill before handing the rows on, so that no worker waits for the part writer
+                fill()
+            yield from ready
+
+    def _grace(self, spec):
+        return self.grace_s if self.grace_s is not None else max(10.0, 0.5 * spec.timeout_s)
+
+
+class DaskExecutor:
+    """dask.distributed: address "local" starts a LocalCluster on this machine (processes, one thread each);
+    any other address is a running scheduler ("tcp://host:8786"). A worker that dies is retried by Dask on
+    another worker; one that kills workers repeatedly comes back as KilledWorker and is recorded as failed.
+    A run that hangs past its timeout plus a grace period is recorded as failed and given up."""
+
+    def __init__(self, address, workers=None, grace_s=None):
+        self.address, self.workers, self.grace_s = address, workers, grace_s
+        self.client = self.cluster = None
+
+    def describe(self):
+        if self.address == "local":
+            return f"a Dask LocalCluster of {self.n_workers} worker process(es)"
+        return f"the Dask scheduler at {self.address} ({self.n_workers} worker(s), {self.n_threads} thread(s))"
+
+    def __enter__(self):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise SweepError("--dask needs dask.distributed: pip install 'pendubot-lqg[dask]'") from None
+        if self.address == "local":
+            n = max(1, int(self.workers or os.cpu_count() or 1))
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            self.client = Client(self.cluster)
+        else:
+            try:
+                self.client = Client(self.address, timeout=30)
+            except (OSError, TimeoutError) as exc:
+                raise SweepError(f"--dask {self.address}: cannot reach the scheduler ({exc}); start one with "
+                                 "`dask scheduler` and workers with `dask worker ADDRESS --nthreads 1`") from None
+        info = self.client.scheduler_info()
+        self.n_workers = len(info.get("workers", {}))
+        self.n_threads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()) or 1
+        return self
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+    def check_workers(self, specs):
+        """Every worker must import the same pendubot version and find every base scenario (and its FMUs)."""
+        import pendubot
+        refs = sorted({spec.base_ref for spec in specs})
+
+        def probe(refs):   # runs on each worker; serialized by value, so it works before pendubot is found
+            import importlib
+            from pathlib import Path as P
+            try:
+                pkg = importlib.import_module("pendubot")
+            except Exception as exc:
+                return {"error": f"cannot import pendubot ({exc!r})"}
+            missing = [t for k, t in refs if not ((pkg.DATA_ROOT / t) if k == "root" else P(t)).is_file()]
+            return {"version": pkg.__version__, "missing": missing}
+
+        try:
+            answers = self.client.run(probe, refs)
+        except Exception as exc:
+            raise SweepError(f"--dask {self.address}: could not check the workers ({type(exc).__name__}: {exc})")
+        for worker, answer in answers.items():
+            if "error" in answer:
+                raise SweepError(f"Dask worker {worker}: {answer['error']}; install this project (pip install "
+                                 "-e '.[dask]') in the Python environment of every worker machine")
+            if answer["version"] != pendubot.__version__:
+                raise SweepError(f"Dask worker {worker} has pendubot {answer['version']}, this machine "
+                                 f"{pendubot.__version__}; install the same version everywhere")
+            if answer["missing"]:
+                raise SweepError(f"Dask worker {worker} does not find {answer['missing']}; give every worker the "
+                                 "project's files (a checkout, or a shared file system for files outside it)")
+
+    def run(self, specs, fn=run_spec):
+        self.check_workers(specs)
+        pending = deque(specs)
+        window, looked = 2 * max(self.n_threads, 1), time.perf_counter()
+        futures = {}   # key -> (spec, submitted at, future)
+        while pending or futures:
+            if time.perf_counter() - looked > 5.0:   # workers may join (or leave) during the sweep
+                window, looked = 2 * max(sum(self.client.nthreads().values()), 1), time.perf_counter()
+            while pending and len(futures) < window:
+                spec = pending.popleft()
+                future = self.client.submit(fn, spec, pure=False, retries=0)
+                futures[future.key] = (spec, time.perf_counter(), future)
+            done = [key for key, (_, _, future) in futures.items() if future.done()]
+            if not done:
+                time.sleep(0.01)
+            ready = []
+            for key in done:
+                spec, _, future = futures.pop(key)
+                try:
+                    ready.append(future.result())
+                except Exception as exc:
+                    kind = "crash" if type(exc).__name__ == "KilledWorker" else "exception"
+                    ready.append(failed_row(spec, f"worker error: {type(exc).__name__}: {exc}", kind))
+                future.release()
+            now = time.perf_counter()
+            for key, (spec, t0, future) in list(futures.items()):
+                grace = self.grace_s if self.grace_s is not None else max(10.0, 0.5 * (spec.timeout_s or 0))
+                # submitted up to `window` runs ahead: allow for the queue, then give up on it
+                if spec.timeout_s and now - t0 > 2 * (spec.timeout_s + grace):
+                    futures.pop(key)
+                    future.cancel()
+                    ready.append(failed_row(spec, f"timeout: no answer after {now - t0:.0f} s (limit "
+                                                   f"{spec.timeout_s:g} s); given up (its Dask worker may stay busy)",
+                                             "timeout"))
+            yield from ready
+
+
+def make_executor(workers=None, dask=None):
+    if dask:
+        return DaskExecutor(dask, workers)
+    if workers is not None and int(workers) == 0:
+        return InlineExecutor()
+    return LocalPoolExecutor(workers)
+

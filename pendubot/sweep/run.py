@@ -1,0 +1,164 @@
+"""run_sweep: check, expand, compute each design once, run on an executor, store, summarize, plot."""
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from pendubot.atomic import replacing
+from pendubot.provenance import provenance
+from pendubot.scenario import ScenarioError
+from pendubot.sweep.executors import make_executor
+from pendubot.sweep.expand import expand
+from pendubot.sweep.spec import Sweep, SweepError, load_sweep
+from pendubot.sweep.store import PartWriter, consolidate, read_rows, write_timeseries
+from pendubot.sweep.summary import SweepProgress, summarize, write_summary
+from pendubot.sweep.worker import build_scenario, run_spec
+
+
+def check_runs(sweep, specs):
+    """Before anything runs: per base, the scenario with the first run's settings must pass the master's static
+    checks (variables, causality, connections); every distinct design is computed here, once, with python-control,
+    and handed to its runs (spec.designed), so that workers never compute a design (nor import python-control)."""
+    from pendubot.master import Master
+    from pendubot.runner import apply_design
+    checked_base, designs = set(), {}
+    for spec in specs:
+        spec.designed = None
+        if spec.base not in checked_base:
+            checked_base.add(spec.base)
+            try:
+                Master(build_scenario(spec, cache=False), warn=lambda message: None)
+            except ScenarioError as exc:
+                raise SweepError(f"{sweep.path}: base {spec.base} with this sweep's settings does not check: "
+                                 f"{exc}") from None
+        key = (spec.base, json.dumps(spec.design, sort_keys=True))
+        if key not in designs:
+            scenario = build_scenario(spec, cache=False)
+            try:
+                designs[key] = apply_design(scenario) if scenario.design else {}
+            except Exception as exc:
+                raise SweepError(f"{sweep.path}: design {spec.design} for base {spec.base} fails: "
+                                 f"{type(exc).__name__}: {exc}") from None
+        spec.designed = designs[key]
+
+
+@dataclass
+class SweepResult:
+    sweep: Sweep
+    out_dir: Path
+    table: object               # pyarrow.Table of results.parquet
+    runs_total: int
+    runs_done_now: int
+    runs_skipped: int           # already finished (--resume)
+    summary: list
+    files: list
+    wall_s: float
+
+    @property
+    def complete(self):
+        return self.table.num_rows == self.runs_total
+
+
+def default_out_dir(sweep_path):
+    return Path("results") / "sweeps" / Path(sweep_path).stem
+
+
+def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, timeseries=None, progress=True,
+              plots=True, limit=None, log=print, executor=None, fn=run_spec):
+    """Run a sweep file. workers: local processes (default: one per core; 0: in this process); dask: a scheduler
+    address or "local"; resume: skip the runs already recorded in out_dir/parts; limit: run at most this many
+    runs now (the rest later with resume=True). Returns a SweepResult; raises SweepError before anything runs."""
+    t_start = time.perf_counter()
+    sweep = load_sweep(sweep_path)
+    if timeseries is not None:
+        sweep.timeseries = bool(timeseries)
+    specs = expand(sweep)
+    if not specs:
+        raise SweepError(f"{sweep.path}: the sweep has no runs")
+    check_runs(sweep, specs)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(sweep.path)
+    out.mkdir(parents=True, exist_ok=True)
+    lock = _lock(out)
+    try:
+        done = read_rows(out / "parts")
+        if done and not resume:
+            raise SweepError(f"{out}/parts already holds {len(done)} finished run(s) of an earlier sweep; pass "
+                             f"--resume to continue it, or choose another --out (or delete {out})")
+        current = {s.run_id for s in specs}
+        # a run whose worker died (error_kind "crash") is tried again on --resume; every other row is final
+        todo = [s for s in specs if s.run_id not in done or done[s.run_id].get("error_kind") == "crash"]
+        skipped = len(specs) - len(todo)
+        if limit is not None:
+            todo = todo[:max(0, int(limit))]
+        _write_manifest(out, sweep, specs)
+        executor = executor or make_executor(workers, dask)
+        note = f" ({sweep.duplicates} identical runs listed once)" if sweep.duplicates else ""
+        log(f"{sweep.path.name}: {len(specs)} runs{note}; {skipped} already finished, {len(todo)} to run now "
+            f"-> {out}")
+        writer = PartWriter(out / "parts")
+        bar = SweepProgress(sweep.path.stem, len(specs), already=skipped, enabled=progress)
+        interrupted = False
+        try:
+            if todo:
+                with executor:
+                    log(f"running on {executor.describe()}")
+                    for row in executor.run(todo, fn):
+                        series = row.pop("_timeseries", None)
+                        if series is not None:
+                            write_timeseries(out, row["run_id"], series)
+                        writer.add(row)
+                        bar.update(row)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            writer.flush()
+            bar.close()
+        if interrupted:
+            log(f"interrupted: {skipped + writer.written} of {len(specs)} runs are recorded in {out}/parts; "
+                "run the same command with --resume to finish the others")
+            raise KeyboardInterrupt
+        table = consolidate(out, sweep, specs)
+        summary = summarize(table, sweep)
+        files = [out / "results.parquet"] + write_summary(out, summary)
+        if plots and table.num_rows:
+            from pendubot.sweep.plots import make_plots
+            files += make_plots(table, sweep.meta(), out, warn=log)
+        stale = len(set(done) - current)
+        if stale:
+            log(f"note: {stale} recorded run(s) in {out}/parts are not part of this sweep any more (kept, not in "
+                "results.parquet)")
+    finally:
+        _unlock(lock)
+    result = SweepResult(sweep, out, table, len(specs), len(todo), skipped, summary, files,
+                         time.perf_counter() - t_start)
+    return result
+
+
+def _write_manifest(out, sweep, specs):
+    manifest = {"sweep_file": str(sweep.path), "sweep_sha256": hashlib.sha256(sweep.file.text.encode()).hexdigest(),
+                "bases": {name: str(path) for name, (_, path) in zip(sweep.base_names, sweep.bases)},
+                "runs": len(specs), "meta": sweep.meta(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "provenance": provenance()}
+    with replacing(out / "sweep.json") as tmp:
+        tmp.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
+
+
+def _lock(out):
+    try:
+        import fcntl
+    except ImportError:
+        return None
+    f = open(out / ".lock", "w")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise SweepError(f"another sweep is writing to {out}; wait for it or choose another --out") from None
+    return f
+
+
+def _unlock(f):
+    if f is not None:
+        f.close()
+

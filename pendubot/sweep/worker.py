@@ -1,0 +1,144 @@
+"""The worker: one run of a sweep, every failure caught into its row (also the functions a process pool or a
+Dask worker calls)."""
+import json
+import os
+import socket
+import threading
+import time
+import warnings as _warnings
+
+from pendubot.scenario import ScenarioError, scenario_from_file
+from pendubot.sweep.expand import resolve_base
+from pendubot.toml_file import TomlFile
+
+
+_CACHE = {"scenarios": {}, "designs": {}}
+_RUN_LOCK = threading.Lock()   # one run at a time per process (FMUs share the process's Python interpreter)
+
+
+def build_scenario(spec, cache=True):
+    """The base scenario with the run's settings; the parsed TOML and the computed design are kept per process."""
+    path = resolve_base(spec.base_ref)
+    key = str(path)
+    mtime = path.stat().st_mtime_ns
+    entry = _CACHE["scenarios"].get(key)
+    if entry is None or entry[0] != mtime:
+        entry = (mtime, TomlFile.read(path, ScenarioError, "the sweep's base scenario is gone"))
+        _CACHE["scenarios"][key] = entry
+    scenario = scenario_from_file(entry[1], spec.overrides)
+    if spec.stop_s is not None:
+        scenario.stop_s = float(spec.stop_s)
+    design = scenario.design   # a copy of its own: scenario_from_file copies the file data
+    for name, value in spec.design.items():
+        if name.startswith("plant."):
+            design.setdefault("plant", {})[name[len("plant."):]] = value
+        else:
+            design[name] = value
+    scenario.design = design
+    if getattr(spec, "designed", None) is not None and design:   # computed by check_runs in the submitting process
+        for inst, values in spec.designed.items():
+            for name, value in values.items():
+                scenario.components[inst].values.setdefault(name, value)
+        scenario.design = {}
+    elif cache and design:   # a spec that did not go through check_runs: compute once per process
+        from pendubot.runner import apply_design
+        dkey = json.dumps([key, mtime, design, scenario.step_s], sort_keys=True, default=repr)
+        designed = _CACHE["designs"].get(dkey)
+        if designed is None:
+            designed = apply_design(scenario)
+            if len(_CACHE["designs"]) > 512:
+                _CACHE["designs"].clear()
+            _CACHE["designs"][dkey] = designed
+        else:
+            for inst, values in designed.items():
+                for name, value in values.items():
+                    scenario.components[inst].values.setdefault(name, value)
+        scenario.design = {}   # applied: run_scenario must not compute it again
+    return scenario
+
+
+def run_spec(spec):
+    """Run one RunSpec and return its row (a dict). Never raises, except KeyboardInterrupt."""
+    with _RUN_LOCK:
+        return _run_spec(spec)
+
+
+def _run_spec(spec):
+    from pendubot.runner import run_scenario
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    row = spec.inputs()
+    warnings = []
+    status, error, metrics, steps, series = "failed", "", {}, 0, None
+    try:
+        scenario = build_scenario(spec)
+        with _warnings.catch_warnings():   # numpy on a run that failed at its first step: empty means
+            _warnings.filterwarnings("ignore", category=RuntimeWarning)   # and overflow in a diverged run's metrics
+            result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s)
+        status = "ok" if result.status == "ok" else "failed"
+        error, metrics, steps = result.error, result.metrics, len(result.time)
+        if spec.timeseries:
+            series = {"time": result.time, **result.signals}
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001: a run's failure must never escape into the sweep
+        status, error = "failed", f"{type(exc).__name__}: {exc}"
+    row.update(_outcome(status, error, metrics))
+    row["steps"] = steps
+    row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - cpu0
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    row["worker_peak_rss_mb"] = _peak_rss_mb()
+    row["warnings"] = " | ".join(w for w in warnings if w.startswith("warning"))
+    if series is not None:
+        row["_timeseries"] = series
+    return row
+
+
+def _outcome(status, error, metrics):
+    kind = _error_kind(status, error)
+    if kind == "fmu_error" and metrics.get("balanced") is False:
+        kind = "diverged"   # the state had left the balance region before the FMU gave up
+    out = {"status": status, "success": bool(status == "ok" and metrics.get("balanced", True)),
+           "error_kind": kind, "error": error}
+    for name, value in metrics.items():
+        out[f"metric.{name}"] = bool(value) if isinstance(value, bool) else float(value)
+    return out
+
+
+def _error_kind(status, error):
+    if status == "ok":
+        return ""
+    text = error.lower()
+    if text.startswith("timeout"):
+        return "timeout"
+    if "non-finite" in text or "not finite" in text:
+        return "diverged"
+    if text.startswith("worker"):
+        return "crash"
+    if text.startswith("fmu "):
+        return "fmu_error"
+    return "exception"
+
+
+def failed_row(spec, error, kind=None):
+    row = spec.inputs()
+    row.update(_outcome("failed", error, {}))
+    if kind:
+        row["error_kind"] = kind
+    row.update(steps=0, wall_s=float("nan"), cpu_s=float("nan"), worker="", worker_peak_rss_mb=float("nan"),
+               warnings="")
+    return row
+
+
+def _peak_rss_mb():
+    try:
+        import resource
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # kB on Linux
+    except (ImportError, OSError):
+        return float("nan")
+
+
+def worker_init():
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C and stops the pool
+
