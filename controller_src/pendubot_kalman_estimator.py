@@ -1,10 +1,10 @@
 """KalmanEstimator FMU: thin FMI adapter over pendubot_kalman (discrete linear Kalman filter at the upright point)."""
 import math
 
-from pendubot_fmi_base import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from pendubot_fmi_base import nonfinite_inputs, number_list
-import pendubot_kalman as kf
-import pendubot_kalman_defaults as defaults
+from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
+from .runtime import nonfinite_inputs, number_list
+from . import pendubot_kalman as kf
+from . import pendubot_kalman_defaults as defaults
 
 STATE = (("q1", "rad", "angle of link 1"), ("qd1", "rad/s", "angular velocity of link 1"),
          ("q2", "rad", "angle of link 2 relative to link 1"), ("qd2", "rad/s", "angular velocity of link 2"))

@@ -1,9 +1,9 @@
 """LqrGain FMU: thin FMI adapter over pendubot_lqr. tau = -K (x - x_op), saturated; direct feedthrough."""
 import math
 
-from pendubot_fmi_base import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from pendubot_fmi_base import nonfinite_inputs
-import pendubot_lqr as lqr
+from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
+from .runtime import nonfinite_inputs
+from . import pendubot_lqr as lqr
 
 INPUTS = (("q1", "rad", "angle of link 1 from the horizontal (measured or estimated)"),
           ("q2", "rad", "angle of link 2 relative to link 1"),

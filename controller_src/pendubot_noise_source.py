@@ -1,7 +1,7 @@
 """NoiseSource FMU: thin FMI adapter over pendubot_noise. y_i = u_i + v_i, v_i ~ N(0, variance_i), held per step."""
-from pendubot_fmi_base import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from pendubot_fmi_base import is_number, nonfinite_inputs, number_list
-import pendubot_noise as noise
+from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
+from .runtime import is_number, nonfinite_inputs, number_list
+from . import pendubot_noise as noise
 
 CHANNELS = 4
 

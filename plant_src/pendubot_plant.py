@@ -1,9 +1,9 @@
 """PendubotPlant FMU: thin FMI adapter over pendubot_dynamics (nonlinear model, RK4 substeps, ZOH torque)."""
 import math
 
-from pendubot_fmi_base import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from pendubot_fmi_base import nonfinite_inputs, number_list
-import pendubot_dynamics as dyn
+from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
+from .runtime import nonfinite_inputs, number_list
+from . import pendubot_dynamics as dyn
 
 STATE_NAMES = ("q1", "q2", "qd1", "qd2")
 MAX_SUBSTEPS = 1000  # a bound, so that a huge value cannot make one doStep run for hours

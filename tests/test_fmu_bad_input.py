@@ -1,6 +1,6 @@
 """Bad input per FMU: non-finite inputs, invalid parameters, bad steps, calls in the wrong phase.
 
-Expected behaviour (pendubot/fmi_base.py and the C guard, native/pendubot_fmi2_proxy.c): the call is refused
+Expected behaviour (fmu_runtime/guarded_slave.py and the C guard, native/pendubot_fmi2_proxy.c): the call is refused
 with fmi2Error (3), or fmi2Discard (2) for a step that cannot be completed, an error message says what is wrong
 (checked by key words), nothing escapes as fmi2Fatal, the instance keeps its state (a later valid step continues
 exactly like a run that never saw the bad input), and it still terminates and frees cleanly. The last test
@@ -238,7 +238,7 @@ def test_bad_step_is_refused_and_loses_nothing(open_fmu, model, case):
 
 
 def test_step_within_the_time_tolerance_is_accepted(open_fmu):
-    # fmi_base matches the communication point to 1e-9 (relative, at least absolute 1e-9): a master that
+    # the runtime matches the communication point to 1e-9 (relative, at least absolute 1e-9): a master that
     # accumulates time by += h must still be accepted
     fmu = open_fmu("LqrGain")
     fmu.initialize()

@@ -1,7 +1,7 @@
 """Fuzzing the four FMUs through fmpy: hypothesis rule-based state machines drive random FMI 2.0 call sequences.
 
 The FMUs' Linux binary is the C guard native/pendubot_fmi2_proxy.c in front of pythonfmu; this file checks its
-semantics (and the Python slaves', pendubot/fmi_base.py) call by call, with the exact status of every call.
+semantics (and the Python slaves', fmu_runtime/guarded_slave.py) call by call, with the exact status of every call.
 
 Calls: instantiate (logging on or off), setupExperiment, enter/exitInitializationMode, fmi2Set/GetReal and Integer
 on any variable (by its type), doStep with random steps (also at a wrong time), get/set/free/serialize/

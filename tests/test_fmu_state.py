@@ -134,7 +134,7 @@ def test_noise_state_includes_the_generator(open_fmu):
 
 def test_state_keeps_a_pending_invalid_parameter(open_fmu):
     """A tunable parameter set to an invalid value and not yet checked (checked at the next doStep) stays pending
-    across a state round trip: the restored instance still refuses to step. Reference: fmi_base checks tunable
+    across a state round trip: the restored instance still refuses to step. Reference: the runtime (fmu_runtime/guarded_slave.py) checks tunable
     changes at the next doStep."""
     fmu = open_fmu("PendubotPlant")
     fmu.initialize()

@@ -90,7 +90,7 @@ def test_fmpy_runs_the_fmus_unzipped_under_an_unusual_folder(built_fmus, tmp_pat
 
 
 def test_sys_path_does_not_grow_with_instantiations(built_fmus, tmp_path):
-    # pythonfmu puts the resources folder in front of sys.path on every fmi2Instantiate; fmi_base keeps one entry
+    # pythonfmu puts the resources folder in front of sys.path on every fmi2Instantiate; the runtime keeps one entry
     from pendubot.harness import FmuHarness
     unzip_dir = tmp_path / "plant"
     for _ in range(20):
