@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/fmu_instance_leak.py [--cycles 1500] [--fmus fmus]
 
 C host: native/fmi2_fuzz.c --leak N (instantiate, setupExperiment, enter/exit initialization, 10 doSteps,
-terminate, free; RSS after a 20-cycle warm-up and at the end). fmpy: the same cycle through pendubot.harness in
+terminate, free; RSS after a 20-cycle warm-up and at the end). fmpy: the same cycle through pendubot.fmi.harness in
 this process, one unzip folder. The figure is (RSS at the end - RSS after the warm-up) / cycles, in KiB: what
 stays is what pythonfmu's class lookup leaks on every fmi2Instantiate (see native/README.md, "Memory").
 """
@@ -36,7 +36,7 @@ def c_host_kib_per_cycle(fuzz, fmu, folder, cycles):
 
 
 def fmpy_kib_per_cycle(fmu, folder, cycles):
-    from pendubot.harness import FmuHarness
+    from pendubot.fmi.harness import FmuHarness
 
     def cycle():
         harness = FmuHarness(fmu, unzip_dir=folder)
@@ -58,7 +58,7 @@ def main():
     parser.add_argument("--cycles", type=int, default=1500)
     parser.add_argument("--fmus", type=Path, default=ROOT / "fmus", help="folder with the four .fmu files")
     args = parser.parse_args()
-    from pendubot import native_proxy
+    from pendubot.build import native_proxy
     with tempfile.TemporaryDirectory() as tmp:
         tools = Path(tmp) / "tools"
         native_proxy.compile_proxy(tools)

@@ -22,7 +22,7 @@ from controller_src import pendubot_kalman_defaults as kd
 from controller_src import pendubot_lqr as lqr
 from controller_src import pendubot_noise as noise
 from pendubot import FMU_DIR
-from pendubot.harness import FmuHarness
+from pendubot.fmi.harness import FmuHarness
 from plant_src import pendubot_dynamics as dyn
 
 STEP_S = 0.01

@@ -16,8 +16,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from pendubot import ROOT
-from pendubot import master as master_mod
-from pendubot.runner import run_scenario
+from pendubot.cosim import master as master_mod
+from pendubot.run.runner import run_scenario
 
 
 def machine():

@@ -37,8 +37,10 @@ import numpy as np
 from pendubot import ROOT
 from pendubot import sweep as sw
 from pendubot.sweep import worker as sweep_worker
-from pendubot.runner import apply_design, compute_metrics, run_scenario
-from pendubot.scenario import load_scenario
+from pendubot.design.block import designed_values
+from pendubot.run.metrics import compute_metrics
+from pendubot.run.runner import run_scenario
+from pendubot.cosim.scenario import load_scenario
 
 LQG = ROOT / "scenarios" / "lqg.toml"
 
@@ -103,8 +105,7 @@ def fmi_overhead(repeats):
         cpu_fmi.append(time.process_time() - c0)
         loop_fmi.append(result.wall_s)
     designed = load_scenario(LQG)
-    apply_design(designed)
-    rows = direct_lqg_run(designed)
+    rows = direct_lqg_run(designed.with_designed(designed_values(designed)))
     names = ["plant.q1", "plant.q2", "plant.qd1", "plant.qd2", "kalman.q1", "kalman.qd1", "kalman.q2", "kalman.qd2",
              "lqr.tau"]
     index = {"plant.q1": 1, "plant.q2": 2, "plant.qd1": 3, "plant.qd2": 4, "kalman.q1": 10, "kalman.qd1": 11,
@@ -114,7 +115,7 @@ def fmi_overhead(repeats):
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         sc = load_scenario(LQG)
-        apply_design(sc)
+        sc = sc.with_designed(designed_values(sc))
         t1 = time.perf_counter()
         rows = direct_lqg_run(sc)
         t2 = time.perf_counter()
@@ -138,7 +139,7 @@ def fmi_overhead(repeats):
 
 # --- 2. costs inside one sweep run ----------------------------------------------------------------------------
 def run_costs(repeats):
-    from pendubot.master import Master
+    from pendubot.cosim.master import Master
     path = _mc_sweep_file(Path(tempfile.mkdtemp(prefix="pendubot_bench_")), repeats + 1)
     specs = sw.expand(sw.load_sweep(path))
     sw.run_spec(specs[0])   # warm-up

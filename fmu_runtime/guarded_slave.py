@@ -1,5 +1,5 @@
 """Guarded base class for our pythonfmu slaves. Each FMU bundles this file, unchanged, as `runtime.py` in its own
-package (pendubot/build.py), where its adapter imports it from (`from .runtime import ...`).
+package (pendubot/build/), where its adapter imports it from (`from .runtime import ...`).
 
 Runtime code: standard library and the pythonfmu copy inside the FMU only.
 

@@ -9,12 +9,12 @@ from pendubot import DATA_ROOT, FMU_DIR, ROOT, SCENARIO_DIR, __version__
 
 
 def cmd_build(args):
-    from pendubot import build
+    from pendubot.build import fmus as build
     build.build_all(args.out, cross_check_dir=args.cross_check)
 
 
 def cmd_design(args):
-    from pendubot import design
+    from pendubot.design import lqg as design
     A, B = design.linear_model()
     K = design.lqr_gain(A, B)
     L = design.continuous_kalman_gain(A)
@@ -52,7 +52,7 @@ def _report(result):
 
 
 def cmd_run(args):
-    from pendubot.runner import run_scenario
+    from pendubot.run.runner import run_scenario
     result = run_scenario(args.scenario, out_dir=args.out, overrides=_parse_sets(args.set), plot=args.plot,
                           progress=sys.stderr.isatty(), mode=args.mode)
     _report(result)
@@ -64,8 +64,8 @@ def cmd_run(args):
 
 def cmd_paper(args):
     """Run the paper's comparison and write its Figures 4 to 9 and a metrics table."""
-    from pendubot import plots
-    from pendubot.runner import run_scenario, write_json
+    from pendubot.run import plots
+    from pendubot.run.runner import run_scenario, write_json
     out = Path(args.out)
     results = {}
     for name, label in PAPER_RUNS:
@@ -85,7 +85,7 @@ def cmd_paper(args):
 
 
 def cmd_export_ssp(args):
-    from pendubot.ssp import export_ssp
+    from pendubot.interop.ssp import export_ssp
     out = export_ssp(args.scenario, args.out, overrides=_parse_sets(args.set))
     print(f"wrote {out}")
 
@@ -134,8 +134,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if getattr(args, "plot", False) and not args.out:
         parser.error("--plot needs --out DIR")
-    from pendubot.master import SimulationError
-    from pendubot.scenario import ScenarioError
+    from pendubot.cosim.master import SimulationError
+    from pendubot.cosim.scenario import ScenarioError
     try:
         return args.func(args) or 0
     except (ScenarioError, SimulationError, ValueError, FileNotFoundError) as exc:

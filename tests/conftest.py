@@ -5,8 +5,8 @@ import zipfile
 
 import pytest
 
-from pendubot.build import FMU_SOURCES, build_all
-from pendubot.harness import FmuHarness
+from pendubot.build.fmus import FMU_SOURCES, build_all
+from pendubot.fmi.harness import FmuHarness
 
 MODELS = tuple(source.model for source in FMU_SOURCES)  # PendubotPlant, NoiseSource, KalmanEstimator, LqrGain
 
@@ -46,7 +46,7 @@ def c_tools(tmp_path_factory):
     temporary folder; returns that folder. No Python is linked into the hosts."""
     if shutil.which("gcc") is None or shutil.which("make") is None:
         pytest.skip("gcc and make are needed to compile the C hosts in native/")
-    from pendubot import native_proxy
+    from pendubot.build import native_proxy
     out = tmp_path_factory.mktemp("c_tools")
     native_proxy.compile_proxy(out)
     return out

@@ -8,7 +8,7 @@ from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import read_csv, validate_repo
 from fmpy.util import read_ref_opt_file
 
-from pendubot import crosscheck
+from pendubot.build import crosscheck
 
 MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "LqrGain")
 

@@ -1,4 +1,4 @@
-"""Tests of pendubot/design.py: which design formulas reproduce the paper's K and L, Riccati residuals, ZOH, DARE.
+"""Tests of pendubot/design/lqg.py: which design formulas reproduce the paper's K and L, Riccati residuals, ZOH, DARE.
 
 Reference values:
 - "paper" = /work/shared/paper/000_921374d8a9f63e28.txt, Section III: K = [-59.8531, -38.7811, -59.8290, -37.1507],
@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from pendubot import design
+from pendubot.design import lqg as design
+from pendubot.model import paper
 from controller_src import pendubot_lqr
 
 PAPER_K = np.array([[-59.8531, -38.7811, -59.8290, -37.1507]])          # paper, Section III
@@ -49,10 +50,10 @@ def model():
 def test_paper_constants_transcribed():
     # reference: paper Section III (own transcription above) vs the copies used by the project
     assert np.array_equal(np.array([pendubot_lqr.PAPER_K]), PAPER_K)
-    assert np.array_equal(design.PAPER_L, PAPER_L)
-    assert np.array_equal(design.PAPER_QN, QN) and np.array_equal(design.PAPER_RN_PRINTED, RN_PRINTED)
-    assert np.array_equal(design.PAPER_LQR_Q, Q_LQR) and np.array_equal(design.PAPER_LQR_R, R_LQR)
-    assert np.array_equal(design.PAPER_RN_FOR_L, RN_FOR_L) and design.TS_S == 0.01
+    assert np.array_equal(paper.PAPER_L, PAPER_L)
+    assert np.array_equal(paper.PAPER_QN, QN) and np.array_equal(paper.PAPER_RN_PRINTED, RN_PRINTED)
+    assert np.array_equal(paper.PAPER_LQR_Q, Q_LQR) and np.array_equal(paper.PAPER_LQR_R, R_LQR)
+    assert np.array_equal(paper.PAPER_RN_FOR_L, RN_FOR_L) and paper.TS_S == 0.01
 
 
 def test_continuous_lqr_reproduces_paper_K(model):

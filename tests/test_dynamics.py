@@ -3,7 +3,7 @@
 Reference values:
 - "paper" = /work/shared/paper/000_921374d8a9f63e28.txt, Section II.B ("Analysis of System Controllability" and
   "Analysis of System Observability"): A, B, controllability matrix (5), observability matrix O. The matrices are
-  transcribed here independently (PAPER_* below) and checked against the copies in pendubot/design.py.
+  transcribed here independently (PAPER_* below) and checked against the copies in pendubot/design/lqg.py.
 - "finite differences" / "solve_ivp" / "kinematics" = independent numpy/scipy computations written in this file.
 """
 import math
@@ -13,7 +13,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from plant_src import pendubot_dynamics as dyn
-from pendubot import design
+from pendubot.design import lqg as design
+from pendubot.model import paper
 
 # Own transcription of the paper, Section II.B (eq. (3) A and B, eq. (5), and O printed below eq. (6)).
 PAPER_A = np.array([[0, 1, 0, 0], [7.8312, 0, -0.2631, 0], [0, 0, 0, 1], [-5.8583, 0, 2.8783, 0]])
@@ -71,10 +72,10 @@ def fd_jacobian(p, q1_eq, q2_eq, tau_eq, h=1e-6):
 
 
 def test_paper_constants_in_design_match_own_transcription():
-    # reference: paper Section II.B (own transcription above) vs pendubot/design.py's copies; exact equality
-    assert np.array_equal(design.PAPER_A, PAPER_A), "design.PAPER_A differs from the paper's A"
-    assert np.array_equal(design.PAPER_B, PAPER_B), "design.PAPER_B differs from the paper's B"
-    assert np.array_equal(design.PAPER_CONTROLLABILITY, PAPER_CTRB), "design.PAPER_CONTROLLABILITY differs from (5)"
+    # reference: paper Section II.B (own transcription above) vs pendubot/design/lqg.py's copies; exact equality
+    assert np.array_equal(paper.PAPER_A, PAPER_A), "paper.PAPER_A differs from the paper's A"
+    assert np.array_equal(paper.PAPER_B, PAPER_B), "paper.PAPER_B differs from the paper's B"
+    assert np.array_equal(paper.PAPER_CONTROLLABILITY, PAPER_CTRB), "paper.PAPER_CONTROLLABILITY differs from (5)"
     for k, v in TABLE2.items():
         assert dyn.PAPER_PARAMETERS[k] == v, f"PAPER_PARAMETERS[{k!r}] = {dyn.PAPER_PARAMETERS[k]} != Table 2 {v}"
     assert dyn.PAPER_PARAMETERS["g"] == 9.81  # DESIGN.md section 2: g = 9.81 reproduces A and B

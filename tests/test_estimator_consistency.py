@@ -3,7 +3,7 @@
 
 Reference world: the LINEAR discrete plant x(k+1) = Ad x(k) + Bd u(k) + w(k), y(k) = C x(k) + v(k), simulated with
 numpy, w ~ N(0, Qn), v ~ N(0, Rn), Qn = 1e-6 I (not the paper's 1e-14, so that the process noise matters),
-Rn = diag(1e-3, 1e-3) (the paper's printed Rn), Ad, Bd the ZOH model at Ts = 0.01 s (pendubot.design), u = -K x
+Rn = diag(1e-3, 1e-3) (the paper's printed Rn), Ad, Bd the ZOH model at Ts = 0.01 s (pendubot.design.lqg), u = -K x
 (the paper's K on the true state, which keeps the unstable plant bounded; u is known to the filter, so it does not
 change the error statistics). Gains from pendubot.design.DiscreteKalmanDesign.
 
@@ -30,8 +30,9 @@ from scipy.stats import chi2
 
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as kd
-from pendubot import design
-from pendubot.harness import FmuHarness
+from pendubot.design import lqg as design
+from pendubot.model import paper
+from pendubot.fmi.harness import FmuHarness
 
 QN = 1e-6 * np.eye(4)
 RN = np.diag([1e-3, 1e-3])
@@ -213,13 +214,13 @@ def run_fmu(path, unzip_dir, form, gain_mode, X, Y, U):
                 values = fmu.fmu.getReal(outputs)
                 estimates[r, k] = values[0] - Q_OP[0], values[1], values[2] - Q_OP[1], values[3]
                 variances[r, k] = values[4:]
-                assert fmu.step(design.TS_S), fmu.errors()
+                assert fmu.step(paper.TS_S), fmu.errors()
             assert fmu.errors() == []
     return estimates, variances
 
 
 def test_default_model_is_the_design_model():
-    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design to 12 significant digits)
+    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design.lqg to 12 significant digits)
     # are the design's, recomputed here by the installed scipy: equal to 1e-11 relative (the rounding)
     np.testing.assert_allclose(AD, PAPER["Ad"], rtol=1e-11, atol=1e-15)
     np.testing.assert_allclose(BD, PAPER["Bd"], rtol=1e-11, atol=1e-15)

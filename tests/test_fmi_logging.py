@@ -1,8 +1,8 @@
 """Log messages reach the instance that sent them, with several instances alive and after others are freed
-(fmpy's C logger proxy keeps one target per process; pendubot.fmi_logging dispatches by instance name)."""
+(fmpy's C logger proxy keeps one target per process; pendubot.fmi.logger dispatches by instance name)."""
 import gc
 
-from pendubot.harness import FmuHarness
+from pendubot.fmi.harness import FmuHarness
 
 
 def test_messages_go_to_their_own_instance(built_fmus):

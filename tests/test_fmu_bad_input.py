@@ -13,7 +13,7 @@ import textwrap
 
 import pytest
 
-from pendubot.build import FMU_SOURCES
+from pendubot.build.fmus import FMU_SOURCES
 
 MODELS = tuple(source.model for source in FMU_SOURCES)
 STEP_S = 0.01
@@ -275,7 +275,7 @@ def test_do_step_before_initialization(open_fmu, model):
 
 SURVIVOR = textwrap.dedent(r"""
     import math, sys
-    from pendubot.harness import FmuHarness
+    from pendubot.fmi.harness import FmuHarness
 
     paths = dict(arg.split("=", 1) for arg in sys.argv[1:])
     bad_inputs = {"PendubotPlant": "tau", "NoiseSource": "u3", "KalmanEstimator": "y1", "LqrGain": "qd2"}

@@ -22,8 +22,8 @@ from controller_src import pendubot_kalman_defaults as kd
 from controller_src import pendubot_lqr as lqr
 from controller_src import pendubot_noise as noise
 from pendubot import FMU_DIR
-from pendubot.build import FMU_SOURCES
-from pendubot.harness import FmuHarness
+from pendubot.build.fmus import FMU_SOURCES
+from pendubot.fmi.harness import FmuHarness
 from plant_src import pendubot_dynamics as dyn
 
 MODELS = tuple(source.model for source in FMU_SOURCES)

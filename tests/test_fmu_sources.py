@@ -8,7 +8,7 @@ import pytest
 from fmpy import read_model_description
 
 from pendubot import FMU_DIR
-from pendubot.build import FMU_SOURCES
+from pendubot.build.fmus import FMU_SOURCES
 
 
 @pytest.mark.parametrize("source", FMU_SOURCES, ids=lambda s: s.model)

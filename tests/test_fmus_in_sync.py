@@ -1,12 +1,12 @@
 """The committed fmus/ are what `pendubot build` makes from the current sources (the build is reproducible: a
-GUID from the contents, fixed zip timestamps; pendubot/build.py). Reference: a fresh build into a temporary folder.
+GUID from the contents, fixed zip timestamps; pendubot/build/fmus.py). Reference: a fresh build into a temporary folder.
 """
 import zipfile
 
 import pytest
 
 from pendubot import FMU_DIR
-from pendubot.build import FMU_SOURCES, build_all
+from pendubot.build.fmus import FMU_SOURCES, build_all
 
 MODELS = tuple(source.model for source in FMU_SOURCES)
 FIX = "run `pendubot build` and commit fmus/"

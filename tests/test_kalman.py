@@ -17,7 +17,7 @@ import pytest
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as defaults
 from controller_src import pendubot_lqr as lqr
-from pendubot import design
+from pendubot.design import lqg as design
 
 C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
 AD, BD = np.array(defaults.AD), np.array(defaults.BD)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from pendubot.native_proxy import NATIVE_DIR
+from pendubot.build.native_proxy import NATIVE_DIR
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() != "x86_64",
                                 reason="the FMU proxy is built for linux64 (x86_64) only")
@@ -91,7 +91,7 @@ def test_fmpy_runs_the_fmus_unzipped_under_an_unusual_folder(built_fmus, tmp_pat
 
 def test_sys_path_does_not_grow_with_instantiations(built_fmus, tmp_path):
     # pythonfmu puts the resources folder in front of sys.path on every fmi2Instantiate; the runtime keeps one entry
-    from pendubot.harness import FmuHarness
+    from pendubot.fmi.harness import FmuHarness
     unzip_dir = tmp_path / "plant"
     for _ in range(20):
         FmuHarness(built_fmus["PendubotPlant"], unzip_dir=unzip_dir).close()
@@ -224,8 +224,8 @@ print("freed")
 def test_after_a_fatal_every_call_is_refused_and_free_is_safe(tmp_path):
     # pythonfmu releases its Python objects on fmi2Fatal but keeps pointing at them: before the guard the next
     # call crashed the host (SIGSEGV)
-    from pendubot.build import FmuBuilder
-    from pendubot.native_proxy import install_proxy
+    from pendubot.build.fmus import FmuBuilder
+    from pendubot.build.native_proxy import install_proxy
     script = tmp_path / "broken.py"
     script.write_text(BROKEN_SLAVE)
     fmu = install_proxy(FmuBuilder.build_FMU(script, dest=tmp_path))

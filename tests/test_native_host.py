@@ -1,7 +1,7 @@
 """The FMUs load and simulate in processes without Python (fmi-sim, a C host), and still work in fmpy.
 
 The FMUs are conftest's fresh build from the sources (a temporary folder), given the proxy by
-pendubot.native_proxy (the committed native/linux64/pendubot_fmi2_proxy.so). Every native run has an empty
+pendubot.build.native_proxy (the committed native/linux64/pendubot_fmi2_proxy.so). Every native run has an empty
 environment: no LD_PRELOAD, no PYTHONHOME, no PENDUBOT_LIBPYTHON, no PATH.
 
 Reference: fmpy.simulate_fmu on the same FMU with the same input table (output_interval=0.01 passed
@@ -26,9 +26,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pendubot import build
-from pendubot import native_proxy
-from pendubot.native_proxy import (LIBPYTHON_CANDIDATES, NATIVE_DIR, OVERRIDE_VARIABLE, PREBUILT_PROXY,
+from pendubot.build import archive
+from pendubot.build import fmus as build
+from pendubot.build import native_proxy
+from pendubot.build.native_proxy import (LIBPYTHON_CANDIDATES, NATIVE_DIR, OVERRIDE_VARIABLE, PREBUILT_PROXY,
                                    PROXY_SOURCES, REAL_LIBRARY, ProxyError, install_proxy, remove_proxy)
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() != "x86_64",
@@ -271,7 +272,7 @@ def test_install_proxy_changes_only_the_binaries_and_the_guid(fmus, tmp_path):
         after = {i.filename: b.read(i) for i in b.infolist()}
         infos = b.infolist()
     assert [i.filename for i in infos] == sorted(after)
-    assert all(i.date_time == build.ZIP_DATE for i in infos)
+    assert all(i.date_time == archive.ZIP_DATE for i in infos)
     assert set(after) - set(before) == {f"binaries/linux64/{REAL_LIBRARY}"}
     assert after[f"binaries/linux64/{REAL_LIBRARY}"] == before["binaries/linux64/LqrGain.so"]
     assert after["binaries/linux64/LqrGain.so"] == PREBUILT_PROXY.read_bytes()

@@ -20,8 +20,10 @@ def installed(tmp_path_factory):
     """The wheel built from this checkout, installed into a folder of its own; (wheel, that folder)."""
     tmp = tmp_path_factory.mktemp("package")
     source = tmp / "source"  # setuptools writes build/ and *.egg-info into the tree it builds: a copy, not ROOT
-    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv*", "build", "results", "cross-check",
-                                                                "*.egg-info", "__pycache__", ".pytest_cache"))
+    top_level = shutil.ignore_patterns(".git", ".venv*", "build", "results", "cross-check")
+    anywhere = shutil.ignore_patterns("*.egg-info", "__pycache__", ".pytest_cache")
+    shutil.copytree(ROOT, source, ignore=lambda folder, names: anywhere(folder, names) | (
+        top_level(folder, names) if folder == str(ROOT) else set()))
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
                             "-w", str(tmp / "wheel"), str(source)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr[-3000:]

@@ -15,8 +15,8 @@ from scipy.integrate import solve_ivp
 
 import pendubot
 from pendubot import FMU_DIR, ROOT
-from pendubot.design import lqr_gain, linear_model
-from pendubot.runner import run_scenario
+from pendubot.design.lqg import lqr_gain, linear_model
+from pendubot.run.runner import run_scenario
 from plant_src import pendubot_dynamics as dyn
 
 H = 0.01

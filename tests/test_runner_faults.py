@@ -9,8 +9,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from pendubot import ROOT, runner
-from pendubot.runner import run_scenario
+from pendubot import ROOT
+from pendubot.run import runner
+from pendubot.run.runner import run_scenario
 
 LQG = ROOT / "scenarios" / "lqg.toml"
 
@@ -56,7 +57,7 @@ def test_real_sigint_in_a_subprocess(tmp_path, sigint_as_in_a_terminal):
     writing what it had."""
     script = textwrap.dedent(f"""
         import os, signal, sys
-        from pendubot import master
+        from pendubot.cosim import master
         class Kill:
             def on_start(self, m): pass
             def on_step(self, m, k, t):

@@ -23,8 +23,9 @@ import tomllib
 import pytest
 
 from pendubot import ROOT
-from pendubot.runner import apply_design, run_scenario
-from pendubot.scenario import load_scenario
+from pendubot.design.block import designed_values
+from pendubot.run.runner import run_scenario
+from pendubot.cosim.scenario import load_scenario
 
 LQG = ROOT / "scenarios" / "lqg.toml"
 TRIES = 20
@@ -45,7 +46,7 @@ def _toml(value):
 def long_lqg(tmp_path):
     """lqg.toml with stop_s = STOP_S, absolute FMU paths and the design done once here: its K, Ad, M, ... are
     written as component values and [design] is dropped, so no try imports python-control (cheap tries)."""
-    designed = apply_design(load_scenario(LQG))
+    designed = designed_values(load_scenario(LQG))
     data = tomllib.loads(LQG.read_text())
     data.pop("design")
     data["experiment"]["stop_s"] = STOP_S

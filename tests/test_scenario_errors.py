@@ -7,9 +7,9 @@ import pytest
 from pythonfmu import FmuBuilder  # at import time: a loaded FMU's bundled pythonfmu copy has no binaries
 
 from pendubot import FMU_DIR
-from pendubot.master import Master
-from pendubot.runner import run_scenario
-from pendubot.scenario import ScenarioError, load_scenario
+from pendubot.cosim.master import Master
+from pendubot.run.runner import run_scenario
+from pendubot.cosim.scenario import ScenarioError, load_scenario
 
 BASE = f"""
 connections = [CONNECTIONS]

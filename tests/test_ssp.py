@@ -1,4 +1,4 @@
-"""SSP export/import (pendubot/ssp.py) and libcosim runs of the exports (pendubot/libcosim_run.py).
+"""SSP export/import (pendubot/interop/ssp.py) and libcosim runs of the exports (pendubot/interop/libcosim.py).
 
 - the export validates against the SSP 1.0 schema (fmpy's read_ssd, plus the inline parameter sets it skips),
   and holds what libcosim needs: literal prefixes, typed connectors with units, one binding per component with
@@ -11,6 +11,7 @@
 """
 import copy
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +19,10 @@ import pytest
 from fmpy.ssp.ssd import read_ssd
 from lxml import etree
 
-from pendubot.runner import apply_design, run_scenario
-from pendubot.scenario import ScenarioError, load_scenario
-from pendubot.ssp import NSMAP, export_ssp, import_ssp, validate_ssp
+from pendubot.design.block import designed_values
+from pendubot.run.runner import run_scenario
+from pendubot.cosim.scenario import ScenarioError, load_scenario
+from pendubot.interop.ssp import NSMAP, export_ssp, import_ssp, validate_ssp
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ("lqr_nominal", "lqr_noisy", "lqg", "lqg_torque_disturbance")
@@ -60,7 +62,7 @@ def test_export_validates_and_binds_every_designed_value(exported, name):
         members = zf.namelist()
         text = zf.read("SystemStructure.ssd").decode()
     scenario = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-    apply_design(scenario)
+    scenario = scenario.with_designed(designed_values(scenario))
     assert "SystemStructure.ssd" in members
     assert sorted(m for m in members if m != "SystemStructure.ssd") == sorted(
         {f"resources/{c.fmu.name}" for c in scenario.components.values()})
@@ -157,7 +159,7 @@ def test_exporter_refuses_what_libcosim_would_silently_drop(tmp_path, edit, mess
 
 def test_step_must_be_whole_nanoseconds(tmp_path):
     scenario = load_scenario(ROOT / "scenarios" / "lqr_nominal.toml")
-    scenario.step_s, scenario.stop_s = 2.5e-10, 1e-9
+    scenario = replace(scenario, step_s=2.5e-10, stop_s=1e-9)
     with pytest.raises(ScenarioError, match="not a whole number of nanoseconds"):
         export_ssp(scenario, tmp_path / "x.ssp", **QUIET)
 
@@ -166,7 +168,7 @@ def test_export_leaves_a_given_scenario_unchanged(tmp_path):
     scenario = load_scenario(ROOT / "scenarios" / "lqg.toml")
     before = copy.deepcopy(scenario.components["lqr"].values)
     export_ssp(scenario, tmp_path / "lqg.ssp", **QUIET)
-    assert scenario.components["lqr"].values == before   # apply_design ran on a copy
+    assert scenario.components["lqr"].values == before   # the designed values went into a new Scenario
 
 
 # --- import: the round trip ----------------------------------------------------------------------------------------
@@ -202,7 +204,7 @@ def test_import_refuses_what_the_runner_cannot_express(exported, tmp_path):
 @pytest.fixture(scope="module")
 def libcosim():
     pytest.importorskip("libcosimpy", reason="libcosimpy (PyPI) is not installed: pip install libcosimpy")
-    from pendubot import libcosim_run
+    from pendubot.interop import libcosim as libcosim_run
     return libcosim_run
 
 

@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pendubot import ROOT
-from pendubot import runner
+from pendubot.run import runner
 from pendubot import sweep as sw
 
 SCENARIOS = ROOT / "scenarios"
@@ -142,7 +142,8 @@ seeds = ["noise.seed"]
 
 
 def test_design_weight_axis_recomputes_the_gain_with_python_control(tmp_path):
-    from pendubot import design
+    from pendubot.design import lqg as design
+    from pendubot.model import paper
     text = 'base = "@S/lqr_nominal.toml"\n[axes]\n"design.lqr_R" = [1.0, 10.0]\n"design.plant.m1" = [0.1, 0.12]\n'
     specs = sw.expand(sw.load_sweep(write_sweep(tmp_path, text)))
     assert len(specs) == 4
@@ -150,7 +151,7 @@ def test_design_weight_axis_recomputes_the_gain_with_python_control(tmp_path):
     for spec in specs:
         scenario = sw.build_scenario(spec)
         A, B = design.linear_model(PendubotParameters.paper(m1=spec.design["plant.m1"]))
-        K = design.lqr_gain(A, B, design.PAPER_LQR_Q, np.array([[spec.design["lqr_R"]]])).ravel()
+        K = design.lqr_gain(A, B, paper.PAPER_LQR_Q, np.array([[spec.design["lqr_R"]]])).ravel()
         got = [scenario.components["lqr"].values[f"K{i}"] for i in range(1, 5)]
         np.testing.assert_allclose(got, K, rtol=1e-12)
     assert specs[0].design == {"lqr_R": 1.0, "plant.m1": 0.1}

@@ -1,12 +1,13 @@
-"""Key positions in TOML files (pendubot.toml_file) and the shared file schema (pendubot.schema).
+"""Key positions in TOML files (pendubot.cosim.toml_file) and the shared file schema (pendubot.cosim.schema).
 Reference: the TOML 1.0 grammar (tables, arrays of tables, inline tables, dotted and quoted keys); every expected
 line below is read off the document in the test."""
 import tomllib
 
 import pytest
 
-from pendubot import DATA_ROOT, schema
-from pendubot.toml_file import TomlFile, key_lines, key_name
+from pendubot import DATA_ROOT
+from pendubot.cosim import schema
+from pendubot.cosim.toml_file import TomlFile, key_lines, key_name
 
 DOCUMENT = """\
 # step_s in a comment comes first

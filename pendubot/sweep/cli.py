@@ -2,7 +2,7 @@
 import argparse
 import sys
 
-from pendubot.scenario import ScenarioError
+from pendubot.cosim.scenario import ScenarioError
 from pendubot.sweep.run import run_sweep
 from pendubot.sweep.spec import SweepError
 from pendubot.sweep.summary import format_summary

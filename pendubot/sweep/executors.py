@@ -60,7 +60,7 @@ class LocalPoolExecutor:
         from concurrent.futures import ProcessPoolExecutor
         ctx = multiprocessing.get_context(self.start_method)
         if self.start_method == "forkserver":
-            ctx.set_forkserver_preload(["pendubot.runner"])   # numpy, fmpy: imported once, before any FMU loads
+            ctx.set_forkserver_preload(["pendubot.run.runner"])   # numpy, fmpy: imported once, before any FMU loads
         self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=worker_init)
         self.started_in_pool = 0
 

@@ -7,40 +7,38 @@ from pathlib import Path
 
 from pendubot.atomic import replacing
 from pendubot.provenance import provenance
-from pendubot.scenario import ScenarioError
+from pendubot.cosim.scenario import ScenarioError
 from pendubot.sweep.executors import make_executor
 from pendubot.sweep.expand import expand
 from pendubot.sweep.spec import Sweep, SweepError, load_sweep
 from pendubot.sweep.store import PartWriter, consolidate, read_rows, write_timeseries
 from pendubot.sweep.summary import SweepProgress, summarize, write_summary
-from pendubot.sweep.worker import build_scenario, run_spec
+from pendubot.sweep.worker import build_scenario, run_spec, scenario_for
 
 
 def check_runs(sweep, specs):
     """Before anything runs: per base, the scenario with the first run's settings must pass the master's static
     checks (variables, causality, connections); every distinct design is computed here, once, with python-control,
     and handed to its runs (spec.designed), so that workers never compute a design (nor import python-control)."""
-    from pendubot.master import Master
-    from pendubot.runner import apply_design
+    from pendubot.cosim.master import Master
+    from pendubot.design.block import designed_values
     checked_base, designs = set(), {}
     for spec in specs:
-        spec.designed = None
-        if spec.base not in checked_base:
-            checked_base.add(spec.base)
-            try:
-                Master(build_scenario(spec, cache=False), warn=lambda message: None)
-            except ScenarioError as exc:
-                raise SweepError(f"{sweep.path}: base {spec.base} with this sweep's settings does not check: "
-                                 f"{exc}") from None
         key = (spec.base, json.dumps(spec.design, sort_keys=True))
         if key not in designs:
-            scenario = build_scenario(spec, cache=False)
             try:
-                designs[key] = apply_design(scenario) if scenario.design else {}
+                designs[key] = designed_values(scenario_for(spec))
             except Exception as exc:
                 raise SweepError(f"{sweep.path}: design {spec.design} for base {spec.base} fails: "
                                  f"{type(exc).__name__}: {exc}") from None
         spec.designed = designs[key]
+        if spec.base not in checked_base:
+            checked_base.add(spec.base)
+            try:
+                Master(build_scenario(spec), warn=lambda message: None)
+            except ScenarioError as exc:
+                raise SweepError(f"{sweep.path}: base {spec.base} with this sweep's settings does not check: "
+                                 f"{exc}") from None
 
 
 @dataclass

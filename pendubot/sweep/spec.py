@@ -1,14 +1,14 @@
 """The sweep file: its parsed form (Sweep, Axis, Distribution) and every check that needs no run: keys and types
-(pendubot.schema), bases, axes, Monte Carlo draws, plots, and that every target exists in every base."""
+(pendubot.cosim.schema), bases, axes, Monte Carlo draws, plots, and that every target exists in every base."""
 import difflib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pendubot import schema
-from pendubot.scenario import ScenarioError, load_scenario, whole_steps
-from pendubot.schema import is_kind
-from pendubot.toml_file import TomlFile, key_name
+from pendubot.cosim import schema
+from pendubot.cosim.scenario import ScenarioError, load_scenario, whole_steps
+from pendubot.cosim.schema import is_kind
+from pendubot.cosim.toml_file import TomlFile, key_name
 
 DESIGN_TARGETS = set(schema.DESIGN) - {"lqr_component", "kalman_component", "plant"}
 NEEDS_LQR = {"lqr_Q", "lqr_R", "lqr_method"}
@@ -300,9 +300,9 @@ def target_info(sweep, scenario, base_name, target, optional=False):
                 raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no [design] block")
             name = key[len("plant."):]
             return {"type": "Real", "nominal": float(d.get("plant", {}).get(name, PAPER_PARAMETERS.get(name, 0.0)))}
-        from pendubot import design as design_mod
-        defaults = {"lqr_Q": list(design_mod.PAPER_LQR_Q.diagonal()), "lqr_R": 1.0, "lqr_method": "continuous",
-                    "Qn": list(design_mod.PAPER_QN.diagonal()), "Rn": list(design_mod.PAPER_RN_FOR_L.diagonal()),
+        from pendubot.model import paper
+        defaults = {"lqr_Q": list(paper.PAPER_LQR_Q.diagonal()), "lqr_R": 1.0, "lqr_method": "continuous",
+                    "Qn": list(paper.PAPER_QN.diagonal()), "Rn": list(paper.PAPER_RN_FOR_L.diagonal()),
                     "Ts_s": scenario.step_s}
         return {"type": "design", "nominal": d.get(key, defaults[key])}
     inst, _, var = target.partition(".")

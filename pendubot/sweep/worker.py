@@ -6,55 +6,52 @@ import socket
 import threading
 import time
 import warnings as _warnings
+from dataclasses import replace
 
-from pendubot.scenario import ScenarioError, scenario_from_file
+from pendubot.cosim.scenario import ScenarioError, scenario_from_file
 from pendubot.sweep.expand import resolve_base
-from pendubot.toml_file import TomlFile
+from pendubot.cosim.toml_file import TomlFile
 
 
 _CACHE = {"scenarios": {}, "designs": {}}
 _RUN_LOCK = threading.Lock()   # one run at a time per process (FMUs share the process's Python interpreter)
 
 
-def build_scenario(spec, cache=True):
-    """The base scenario with the run's settings; the parsed TOML and the computed design are kept per process."""
+def scenario_for(spec):
+    """The base scenario with the run's settings (values, stop time, design settings); its design not resolved.
+    The parsed base file is kept per process."""
     path = resolve_base(spec.base_ref)
-    key = str(path)
     mtime = path.stat().st_mtime_ns
-    entry = _CACHE["scenarios"].get(key)
+    entry = _CACHE["scenarios"].get(str(path))
     if entry is None or entry[0] != mtime:
         entry = (mtime, TomlFile.read(path, ScenarioError, "the sweep's base scenario is gone"))
-        _CACHE["scenarios"][key] = entry
+        _CACHE["scenarios"][str(path)] = entry
     scenario = scenario_from_file(entry[1], spec.overrides)
-    if spec.stop_s is not None:
-        scenario.stop_s = float(spec.stop_s)
-    design = scenario.design   # a copy of its own: scenario_from_file copies the file data
+    design = dict(scenario.design)
     for name, value in spec.design.items():
         if name.startswith("plant."):
-            design.setdefault("plant", {})[name[len("plant."):]] = value
+            design["plant"] = {**design.get("plant", {}), name[len("plant."):]: value}
         else:
             design[name] = value
-    scenario.design = design
-    if getattr(spec, "designed", None) is not None and design:   # computed by check_runs in the submitting process
-        for inst, values in spec.designed.items():
-            for name, value in values.items():
-                scenario.components[inst].values.setdefault(name, value)
-        scenario.design = {}
-    elif cache and design:   # a spec that did not go through check_runs: compute once per process
-        from pendubot.runner import apply_design
-        dkey = json.dumps([key, mtime, design, scenario.step_s], sort_keys=True, default=repr)
-        designed = _CACHE["designs"].get(dkey)
+    return replace(scenario, design=design, stop_s=scenario.stop_s if spec.stop_s is None else float(spec.stop_s))
+
+
+def build_scenario(spec):
+    """scenario_for(spec) with its design resolved: the values check_runs computed (spec.designed), else computed
+    here once per process and design."""
+    scenario = scenario_for(spec)
+    designed = spec.designed
+    if designed is None:
+        key = json.dumps([str(resolve_base(spec.base_ref)), scenario.design, scenario.step_s], sort_keys=True,
+                         default=repr)
+        designed = _CACHE["designs"].get(key)
         if designed is None:
-            designed = apply_design(scenario)
+            from pendubot.design.block import designed_values   # python-control, only on this path
+            designed = designed_values(scenario)
             if len(_CACHE["designs"]) > 512:
                 _CACHE["designs"].clear()
-            _CACHE["designs"][dkey] = designed
-        else:
-            for inst, values in designed.items():
-                for name, value in values.items():
-                    scenario.components[inst].values.setdefault(name, value)
-        scenario.design = {}   # applied: run_scenario must not compute it again
-    return scenario
+            _CACHE["designs"][key] = designed
+    return scenario.with_designed(designed)
 
 
 def run_spec(spec):
@@ -64,7 +61,7 @@ def run_spec(spec):
 
 
 def _run_spec(spec):
-    from pendubot.runner import run_scenario
+    from pendubot.run.runner import run_scenario
     t0, cpu0 = time.perf_counter(), time.process_time()
     row = spec.inputs()
     warnings = []

@@ -1,5 +1,4 @@
 """Figures (matplotlib, PNG) for a run and the paper's comparison (its Figures 4 to 9)."""
-import math
 from pathlib import Path
 
 import matplotlib
@@ -8,10 +7,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from pendubot.atomic import replacing  # noqa: E402
-from pendubot.runner import MEASURED_CHANNELS, STATE_NAMES  # noqa: E402
+from pendubot.model.states import MEASURED_CHANNELS, PLANT_ORDER, UPRIGHT  # noqa: E402
 
 LABELS = {"q1": "q1 - pi/2 [rad]", "q2": "q2 [rad]", "qd1": "qd1 [rad/s]", "qd2": "qd2 [rad/s]"}
-OFFSET = {"q1": math.pi / 2, "q2": 0.0, "qd1": 0.0, "qd2": 0.0}
 
 
 def _save(fig, path):
@@ -30,14 +28,14 @@ def states_figure(result, path, title=None):
     """The four states of the plant, with what the controller saw (measured or estimated) beside them."""
     m, s, t = result.scenario.metrics, result.signals, result.time
     fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
-    for ax, name in zip(axes.T.ravel(), STATE_NAMES):
+    for ax, name in zip(axes.T.ravel(), PLANT_ORDER):
         if "measured" in m and f"{m['measured']}.{MEASURED_CHANNELS[name]}" in s and "estimate" not in m:
-            ax.plot(t, s[f"{m['measured']}.{MEASURED_CHANNELS[name]}"] - OFFSET[name], lw=0.6, color="0.6",
+            ax.plot(t, s[f"{m['measured']}.{MEASURED_CHANNELS[name]}"] - UPRIGHT[name], lw=0.6, color="0.6",
                     label="measured (fed to LQR)")
         if "estimate" in m:
-            ax.plot(t, s[f"{m['estimate']}.{name}"] - OFFSET[name], lw=0.9, color="tab:orange",
+            ax.plot(t, s[f"{m['estimate']}.{name}"] - UPRIGHT[name], lw=0.9, color="tab:orange",
                     label="estimated (fed to LQR)")
-        ax.plot(t, s[f"{m['plant']}.{name}"] - OFFSET[name], lw=1.4, color="tab:blue", label="true")
+        ax.plot(t, s[f"{m['plant']}.{name}"] - UPRIGHT[name], lw=1.4, color="tab:blue", label="true")
         ax.set_ylabel(LABELS[name])
         ax.grid(alpha=0.3)
     for ax in axes[1]:
@@ -51,9 +49,9 @@ def estimate_figure(result, name, path, title=None):
     """Measured vs estimated vs true angle (the paper's Figures 7 and 8)."""
     m, s, t = result.scenario.metrics, result.signals, result.time
     fig, ax = plt.subplots(figsize=(9, 3.8))
-    ax.plot(t, s[f"{m['measured']}.{MEASURED_CHANNELS[name]}"] - OFFSET[name], lw=0.6, color="0.6", label="measured")
-    ax.plot(t, s[f"{m['estimate']}.{name}"] - OFFSET[name], lw=1.2, color="tab:orange", label="Kalman estimate")
-    ax.plot(t, s[f"{m['plant']}.{name}"] - OFFSET[name], lw=1.0, ls="--", color="tab:blue", label="true")
+    ax.plot(t, s[f"{m['measured']}.{MEASURED_CHANNELS[name]}"] - UPRIGHT[name], lw=0.6, color="0.6", label="measured")
+    ax.plot(t, s[f"{m['estimate']}.{name}"] - UPRIGHT[name], lw=1.2, color="tab:orange", label="Kalman estimate")
+    ax.plot(t, s[f"{m['plant']}.{name}"] - UPRIGHT[name], lw=1.0, ls="--", color="tab:blue", label="true")
     ax.set_xlabel("time [s]")
     ax.set_ylabel(LABELS[name])
     ax.grid(alpha=0.3)

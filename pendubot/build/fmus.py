@@ -15,7 +15,6 @@ import hashlib
 import importlib.util
 import sys
 import tempfile
-import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
@@ -26,8 +25,8 @@ from pathlib import Path
 from pythonfmu import FmuBuilder
 
 from pendubot import FMU_DIR, ROOT
-from pendubot.atomic import replacing
-from pendubot.native_proxy import wrap_binaries
+from pendubot.build.archive import serialize_description, set_content_guid, write_reproducible_zip
+from pendubot.build.native_proxy import wrap_binaries
 
 
 @dataclass(frozen=True)
@@ -61,7 +60,6 @@ UNITS = {
     "kg.m2": (dict(kg=1, m=2), []),
     "m/s2": (dict(m=1, s=-2), []),
 }
-ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 # The module pythonfmu loads (slavemodule.txt). pythonfmu 0.7 compiles and executes this file again on every
 # fmi2Instantiate to find the slave class, and leaks what that execution makes: with the adapter itself as this
@@ -86,7 +84,7 @@ def build_all(dest=FMU_DIR, log=print, cross_check_dir=None):
     for path in paths:
         log(f"built {path}")
     if cross_check_dir is not None:
-        from pendubot import crosscheck
+        from pendubot.build import crosscheck
         for folder in crosscheck.write_artifacts(cross_check_dir, {p.stem: p for p in paths}):
             log(f"cross-check artifacts in {folder}")
     return paths
@@ -152,31 +150,6 @@ def _rewrite_archive(raw, target, slave):
     wrap_binaries(members, model_identifier)  # loads in hosts without Python (native/README.md)
     members["modelDescription.xml"] = complete_model_description(members["modelDescription.xml"], slave, members)
     write_reproducible_zip(target, members)
-
-
-def write_reproducible_zip(target, members):
-    """Sorted members, fixed timestamps and modes, written beside target and renamed into place."""
-    with replacing(target) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
-        for name in sorted(members):
-            info = zipfile.ZipInfo(name, ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zout.writestr(info, members[name])
-
-
-def set_content_guid(root, members):
-    """GUID from the description (without its GUID) and every other member: same contents, same GUID."""
-    root.set("guid", "")
-    digest = hashlib.sha256(ET.tostring(root))
-    for name in sorted(members):
-        if name != "modelDescription.xml":
-            digest.update(name.encode() + members[name])
-    root.set("guid", "{%s}" % uuid.uuid5(uuid.NAMESPACE_URL, digest.hexdigest()))
-
-
-def serialize_description(root):
-    ET.indent(root)
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
 
 def complete_model_description(xml_bytes, slave, members):

@@ -14,7 +14,7 @@ native/README.md explains the search, the start and the shutdown order. `remove_
 
 The proxy binary used by default is the committed native/linux64/pendubot_fmi2_proxy.so, so `pendubot build`
 needs no compiler and gives the same bytes on every machine; `compile_proxy` rebuilds it from source.
-The archive is rewritten with pendubot.build's reproducible writer (sorted members, 1980-01-01 timestamps,
+The archive is rewritten with pendubot.build.archive's reproducible writer (sorted members, 1980-01-01 timestamps,
 GUID from the contents), so applying the proxy twice, or on two machines, gives identical files.
 """
 import subprocess
@@ -23,6 +23,7 @@ import zipfile
 from pathlib import Path
 
 from pendubot import ROOT
+from pendubot.build.archive import serialize_description, set_content_guid, write_reproducible_zip
 
 NATIVE_DIR = ROOT / "native"
 PREBUILT_PROXY = NATIVE_DIR / "linux64" / "pendubot_fmi2_proxy.so"
@@ -97,9 +98,7 @@ def _read(fmu_path):
 
 
 def _write(fmu_path, members, root):
-    """Write with pendubot.build's reproducible writer; the GUID follows the new contents."""
-    from pendubot import build  # here: pendubot.build imports this module
-
-    build.set_content_guid(root, members)
-    members["modelDescription.xml"] = build.serialize_description(root)
-    build.write_reproducible_zip(fmu_path, members)
+    """Write with pendubot.build.archive's reproducible writer; the GUID follows the new contents."""
+    set_content_guid(root, members)
+    members["modelDescription.xml"] = serialize_description(root)
+    write_reproducible_zip(fmu_path, members)

@@ -18,21 +18,9 @@ import numpy as np
 import scipy.linalg
 
 from plant_src import pendubot_dynamics as dyn
-from controller_src.pendubot_lqr import PAPER_K
+from pendubot.model.paper import PAPER_LQR_Q, PAPER_LQR_R, PAPER_QN, PAPER_RN_FOR_L, TS_S
 
-TS_S = 0.01
 C_Y = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-
-PAPER_LQR_Q = np.diag([0.01, 0.1, 0.01, 1.0])
-PAPER_LQR_R = np.array([[1.0]])
-PAPER_QN = 1e-14 * np.eye(4)
-PAPER_RN_PRINTED = np.diag([0.001, 0.001])   # what the paper prints; also the measurement-noise variance we simulate
-PAPER_RN_FOR_L = np.diag([0.001, 0.01])      # what its printed L actually follows from
-PAPER_L = np.array([[5.5353, -0.2079], [15.536, -0.7785], [-2.0792, 3.3808], [-10.7535, 5.9312]])
-PAPER_A = np.array([[0, 1, 0, 0], [7.8312, 0, -0.2631, 0], [0, 0, 0, 1], [-5.8583, 0, 2.8783, 0]])
-PAPER_B = np.array([[0], [20.1247], [0], [-21.7213]])
-PAPER_CONTROLLABILITY = np.array([[0, 20.1247, 0, 163.3154], [20.1247, 0, 163.3154, 0],
-                                  [0, -21.7213, 0, -180.4169], [-21.7213, 0, -180.4169, 0]])
 
 
 def linear_model(params=None, q1_eq=math.pi / 2, q2_eq=0.0):
@@ -96,7 +84,7 @@ def paper_design(params=None, ts_s=TS_S):
     return dict(A=A, B=B, Ad=Ad, Bd=Bd, K=lqr_gain(A, B), M=kalman.M, L=kalman.L, P=kalman.P)
 
 
-__all__ = ["PAPER_K", "linear_model", "discretize_zoh", "lqr_gain", "continuous_kalman_gain",
+__all__ = ["linear_model", "discretize_zoh", "lqr_gain", "continuous_kalman_gain",
            "DiscreteKalmanDesign", "paper_design"]
 
 

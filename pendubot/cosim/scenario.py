@@ -12,11 +12,11 @@ Every mistake raises ScenarioError naming the file, the key (and the line where 
 """
 import copy
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from pendubot import schema
-from pendubot.toml_file import TomlFile
+from pendubot.cosim import schema
+from pendubot.cosim.toml_file import TomlFile
 
 CONNECTION = re.compile(r"^\s*([A-Za-z_][\w]*)\.([\w.\[\]]+)\s*->\s*([A-Za-z_][\w]*)\.([\w.\[\]]+)\s*$")
 
@@ -31,14 +31,14 @@ def whole_steps(start_s, stop_s, step_s):
     return stop_s > start_s and abs(steps - round(steps)) <= 1e-9 * max(1.0, steps)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Component:
     name: str
     fmu: Path
     values: dict = field(default_factory=dict)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Connection:
     source: tuple  # (instance, variable)
     target: tuple
@@ -46,7 +46,7 @@ class Connection:
     key: tuple = ()     # where it is written: ("connections", i)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Event:
     at_s: float
     variable: tuple
@@ -56,8 +56,10 @@ class Event:
     key: tuple = ()     # ("events", i)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scenario:
+    """A checked scenario. Not changed after it is made: `replace(scenario, mode=...)` (dataclasses) and
+    `with_designed` return new ones."""
     path: Path
     title: str
     start_s: float
@@ -71,10 +73,22 @@ class Scenario:
     events: list
     metrics: dict
     file: TomlFile = None       # the file it was read from, for the line of a key in error messages
+    designed: dict = None       # {component: {parameter: value}} added from [design]; None until with_designed
 
     @property
     def steps(self):
         return int(round((self.stop_s - self.start_s) / self.step_s))
+
+    def with_designed(self, designed):
+        """This scenario with the designed values added to its components' values (values written in the file,
+        or set with --set, win over designed ones)."""
+        components = {}
+        for name, component in self.components.items():
+            values = dict(component.values)
+            for key, value in designed.get(name, {}).items():
+                values.setdefault(key, value)
+            components[name] = replace(component, values=values)
+        return replace(self, components=components, designed=designed)
 
     def where(self, key_path):
         """'file, line N' of a key path such as ("experiment", "step_s") (the file alone when not written)."""

@@ -4,23 +4,21 @@
     result.metrics["total_variation_u"], result.status, result.signals["plant.q1"]
 """
 import json
-import math
 import signal
 import sys
 import threading
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from pendubot.atomic import replacing
 from pendubot.provenance import provenance
-from pendubot.master import Master, SimulationError, TimedEvents
-from pendubot.scenario import Scenario, ScenarioError, load_scenario
+from pendubot.cosim.master import Master, SimulationError, TimedEvents
+from pendubot.cosim.scenario import Scenario, load_scenario
+from pendubot.run.metrics import compute_metrics, metric_variables
 
-STATE_NAMES = ("q1", "q2", "qd1", "qd2")
-MEASURED_CHANNELS = {"q1": "y1", "q2": "y2", "qd1": "y3", "qd2": "y4"}  # NoiseSource channel per state
 
 
 @dataclass
@@ -134,113 +132,6 @@ class Interrupt:
         pass
 
 
-def apply_design(scenario):
-    """Compute K, Ad, Bd, M, P0 from the [design] block with python-control and add them as component values.
-    Values given explicitly in [components.*.values] win over designed ones. A design that fails (a weight that
-    is not positive definite, a sampling time for which the Riccati equation has no solution) is a ScenarioError
-    naming the file, the line of [design] and the settings."""
-    d = scenario.design
-    if not d:
-        return {}
-    try:
-        return _apply_design(scenario, d)
-    except ScenarioError:
-        raise
-    except Exception as exc:  # python-control, scipy: LinAlgError, ValueError, ControlArgument ...
-        ts = d.get("Ts_s", scenario.step_s)
-        raise scenario.error(("design",), f"the [design] block cannot be computed with Ts_s = {ts:g} s (the "
-                                         f"experiment's step_s unless given) and its weights: "
-                                         f"{type(exc).__name__}: {exc}; check Ts_s, lqr_Q, lqr_R, Qn and Rn") from None
-
-
-def _apply_design(scenario, d):
-    from pendubot import design
-    from plant_src.pendubot_dynamics import PendubotParameters
-    params = PendubotParameters.paper(**d.get("plant", {}))
-    A, B = design.linear_model(params)
-    ts = float(d.get("Ts_s", scenario.step_s))
-    designed = {}
-    if "lqr_component" in d:
-        Q = _matrix(d.get("lqr_Q", np.diag(design.PAPER_LQR_Q).tolist()), 4, "design.lqr_Q", scenario)
-        R = _matrix(d.get("lqr_R", 1.0), 1, "design.lqr_R", scenario)
-        method = d.get("lqr_method", "continuous")
-        if method not in ("continuous", "discrete"):
-            raise scenario.error(("design", "lqr_method"), f"design.lqr_method = {method!r}; use continuous or "
-                                                           "discrete")
-        K = design.lqr_gain(A, B, Q, R, ts_s=ts if method == "discrete" else None).ravel()
-        designed[d["lqr_component"]] = {f"K{i + 1}": float(k) for i, k in enumerate(K)}
-    if "kalman_component" in d:
-        Qn = _matrix(d.get("Qn", np.diag(design.PAPER_QN).tolist()), 4, "design.Qn", scenario)
-        Rn = _matrix(d.get("Rn", np.diag(design.PAPER_RN_FOR_L).tolist()), 2, "design.Rn", scenario)
-        Ad, Bd = design.discretize_zoh(A, B, ts)
-        kal = design.DiscreteKalmanDesign(Ad, Qn, Rn)
-        values = {}
-        for name, mat in (("Ad", Ad), ("Qn", Qn), ("Rn", Rn), ("M", kal.M), ("P0", (kal.P + kal.P.T) / 2)):
-            values.update({f"{name}_{i + 1}{j + 1}": float(mat[i, j]) for i in range(mat.shape[0])
-                           for j in range(mat.shape[1])})
-        values.update({f"Bd_{i + 1}": float(Bd[i, 0]) for i in range(4)})
-        designed[d["kalman_component"]] = values
-    for inst, values in designed.items():
-        for name, value in values.items():
-            scenario.components[inst].values.setdefault(name, value)
-    return designed
-
-
-def _matrix(value, n, key, scenario):
-    a = np.atleast_1d(np.array(value, dtype=float))
-    if a.shape == (n,):
-        a = np.diag(a)
-    elif n == 1 and a.shape == (1,):
-        a = a.reshape(1, 1)
-    if a.shape != (n, n):
-        raise scenario.error(tuple(key.split(".")), f"{key} must be a list of {n} diagonal entries or a {n}x{n} matrix")
-    return a
-
-
-def metric_variables(scenario):
-    m = scenario.metrics
-    names = []
-    if "plant" in m:
-        names += [(m["plant"], s) for s in STATE_NAMES]
-    if "estimate" in m:
-        names += [(m["estimate"], s) for s in STATE_NAMES]
-    if "measured" in m:
-        names += [(m["measured"], ch) for ch in MEASURED_CHANNELS.values()]
-    if "torque" in m:
-        names.append(tuple(m["torque"].split(".", 1)))
-    return names
-
-
-def compute_metrics(scenario, time, signals):
-    m = scenario.metrics
-    out = {}
-    h = scenario.step_s
-    if "plant" in m:
-        p = m["plant"]
-        dev = {"q1": signals[f"{p}.q1"] - math.pi / 2, "q2": signals[f"{p}.q2"],
-               "qd1": signals[f"{p}.qd1"], "qd2": signals[f"{p}.qd2"]}
-        for s, v in dev.items():
-            out[f"rms_{s}"] = float(np.sqrt(np.mean(v ** 2)))
-            out[f"max_abs_{s}"] = float(np.max(np.abs(v)))
-        out["rms_state"] = float(np.sqrt(np.mean(sum(v ** 2 for v in dev.values()))))
-        limit = float(m.get("balance_limit_rad", math.pi / 4))
-        finite = all(np.all(np.isfinite(v)) for v in dev.values())
-        out["balanced"] = bool(finite and out["max_abs_q1"] <= limit and out["max_abs_q2"] <= limit)
-        if "estimate" in m:
-            errs = [signals[f"{m['estimate']}.{s}"] - signals[f"{p}.{s}"] for s in STATE_NAMES]
-            for s, e in zip(STATE_NAMES, errs):
-                out[f"rms_estimation_error_{s}"] = float(np.sqrt(np.mean(e ** 2)))
-            out["rms_estimation_error"] = float(np.sqrt(np.mean(sum(e ** 2 for e in errs))))
-    if "torque" in m:
-        u = signals[m["torque"]]
-        held = u[:-1]  # u_k is held over [t_k, t_k + h]
-        out["integral_u2"] = float(np.sum(held ** 2) * h)
-        out["rms_u"] = float(np.sqrt(np.mean(held ** 2)))
-        out["max_abs_u"] = float(np.max(np.abs(u)))
-        out["total_variation_u"] = float(np.sum(np.abs(np.diff(u))))
-    return out
-
-
 def write_csv(path, time, signals):
     """fmpy-compatible CSV: quoted header names, time first, full precision."""
     names = list(signals)
@@ -269,12 +160,11 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
     started = _time.perf_counter()
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, overrides)
-    if mode:
-        scenario.mode = mode
-    apply_design(scenario)
-    for var in metric_variables(scenario):
-        if scenario.record and var not in scenario.record:
-            scenario.record.append(var)
+    if scenario.designed is None:
+        from pendubot.design.block import designed_values   # python-control: only for a scenario not yet designed
+        scenario = scenario.with_designed(designed_values(scenario))
+    record = scenario.record and scenario.record + [v for v in metric_variables(scenario) if v not in scenario.record]
+    scenario = replace(scenario, mode=mode or scenario.mode, record=record)
     recorder = Recorder()
     own = [recorder] + ([Progress()] if progress else [])
     if deadline_s is not None:
@@ -311,7 +201,7 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
             result.files = [out / "timeseries.csv", out / "metrics.json"]
     late = interrupt.requests and status != "interrupted"   # Ctrl-C once no point was left: the run ended alone
     if plot and out_dir is not None and len(time) and not late:
-        from pendubot import plots
+        from pendubot.run import plots
         result.files += plots.scenario_figures(result, out)
     if status != "ok":
         kept = f"; wrote the {len(time)} points recorded before it to {out_dir}" if out_dir is not None else ""

@@ -10,12 +10,12 @@ The file is written for libcosim's SSP reader (DESIGN.md section 6) as well as f
 - a type child on every connector (ssc:Real with its unit, ssc:Integer, ...), units declared in ssd:Units;
 - the communication step in the OSP FixedStepAlgorithm annotation of ssd:DefaultExperiment (libcosim fails
   without one unless a step size is passed), in seconds, a whole number of nanoseconds (libcosim's time unit);
-- all of a component's values (after apply_design: K, Ad, Bd, Qn, Rn, M, P0 included) in ONE ParameterBinding
+- all of a component's values (with the designed K, Ad, Bd, Qn, Rn, M, P0) in ONE ParameterBinding
   with an inline ssv:ParameterSet (libcosim applies only the first binding of a component);
 - every value name checked against the FMU's modelDescription before writing (libcosim ignores a misspelt
   parameter with only a warning), and only parameters and inputs bound (libcosim applies nothing else).
 What SSP has no place for (title, mode, record list, metrics) is kept in an annotation of type
-org.pendubot.scenario, which other tools ignore; SSP has no timed events, so a scenario with [[events]] is refused.
+org.pendubot.cosim.scenario, which other tools ignore; SSP has no timed events, so a scenario with [[events]] is refused.
 
 Schema validation: fmpy's read_ssd validates SystemStructure.ssd against SystemStructureDescription.xsd, but
 that schema admits the content of ssd:ParameterValues as lax xs:any (XML Schema 1.0 cannot say more), so the
@@ -23,7 +23,6 @@ inline ssv:ParameterSet would go unchecked; validate_ssp also validates each of 
 SystemStructureParameterValues.xsd.
 """
 import atexit
-import copy
 import difflib
 import json
 import math
@@ -35,8 +34,8 @@ from pathlib import Path, PurePosixPath
 from lxml import etree
 
 from pendubot.atomic import replacing
-from pendubot.scenario import Scenario, ScenarioError, load_scenario, scenario_from_file
-from pendubot.toml_file import TomlFile, key_name
+from pendubot.cosim.scenario import Scenario, ScenarioError, load_scenario, scenario_from_file
+from pendubot.cosim.toml_file import TomlFile, key_name
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -45,7 +44,7 @@ OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 PB_NS = "urn:pendubot-lqg:ssp-scenario:1"
 NSMAP = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "osp": OSP_NS}
 OSP_ANNOTATION = "com.opensimulationplatform"
-PB_ANNOTATION = "org.pendubot.scenario"
+PB_ANNOTATION = "org.pendubot.cosim.scenario"
 SSD_NAME = "SystemStructure.ssd"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
@@ -62,24 +61,22 @@ def _q(prefix, tag):
 def export_ssp(scenario_path, out_file, overrides=None, warn=print):
     """Write scenario_path (a scenario file or a loaded Scenario) as an SSP 1.0 archive out_file; return its Path.
 
-    The scenario's [design] is applied first (pendubot.runner.apply_design), so the designed K, Ad, Bd, Qn, Rn,
+    The scenario's [design] is resolved first (pendubot.design.block), so the designed K, Ad, Bd, Qn, Rn,
     M, P0 are bound like any other value. Every mistake (a misspelt or non-settable value, a type mismatch, a
     step that is not a whole number of nanoseconds, [[events]]) raises ScenarioError naming the file, the
     component, the variable and what to change; the archive is validated (validate_ssp) before it replaces
     out_file."""
-    from pendubot.master import Master
-    from pendubot.runner import apply_design
+    from pendubot.cosim.master import Master
+    from pendubot.design.block import designed_values
     from fmpy import read_model_description
 
-    if isinstance(scenario_path, Scenario):
-        scenario = copy.deepcopy(scenario_path)   # apply_design adds values: leave the caller's scenario alone
-    else:
-        scenario = load_scenario(scenario_path, overrides)
+    scenario = scenario_path if isinstance(scenario_path, Scenario) else load_scenario(scenario_path, overrides)
     if scenario.events:
         raise scenario.error(("events",), "SSP 1.0 has no timed events and libcosim would not apply them; export "
                                            "a scenario without [[events]] (use libcosim's scenario files for them)")
     _check_time(scenario)
-    apply_design(scenario)
+    if scenario.designed is None:
+        scenario = scenario.with_designed(designed_values(scenario))
 
     descriptions = {}
     for name, comp in scenario.components.items():
@@ -342,7 +339,7 @@ def import_ssp(ssp_file, extract_dir=None, warn=print):
     archive is validated first (validate_ssp). Values come from the components' parameter bindings (inline or
     .ssv files; in order, later bindings win, as SSP says; libcosim applies only the first, so more than one gives
     a warning); the step from the OSP FixedStepAlgorithm annotation; title, mode, record and metrics from our
-    org.pendubot.scenario annotation when present (else: the system's name, sampled-data, every output, none).
+    org.pendubot.cosim.scenario annotation when present (else: the system's name, sampled-data, every output, none).
     What the runner cannot express is refused with ScenarioError: nested systems, signal dictionaries,
     connections to system connectors, transformations, parameter mappings."""
     ssp_file = Path(ssp_file)

@@ -48,7 +48,7 @@ def run_ssp_in_libcosim(ssp_file, stop_s, step_s=None, variables=None, log_level
 
     log_output_level(getattr(CosimLogLevel, log_level.upper()))
     if step_s is None:
-        from pendubot.ssp import _osp_step, _read_ssd_tree
+        from pendubot.interop.ssp import _osp_step, _read_ssd_tree
         step_s = _osp_step(_read_ssd_tree(ssp_file))
     step_ns = _nanoseconds(step_s, "step_s")
     try:

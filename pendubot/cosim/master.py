@@ -25,8 +25,9 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from pendubot import fmi_logging, fmi_values
-from pendubot.scenario import ScenarioError
+from pendubot.fmi import logger as fmi_logging
+from pendubot.fmi import values as fmi_values
+from pendubot.cosim.scenario import ScenarioError
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 

@@ -20,7 +20,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2OK
 from fmpy.fmi1 import FMICallException
 
-from pendubot import fmi_logging, fmi_values
+from pendubot.fmi import logger as fmi_logging
+from pendubot.fmi import values as fmi_values
 
 STATUS_NAMES = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 

@@ -7,7 +7,7 @@ import difflib
 import math
 from dataclasses import dataclass
 
-from pendubot.toml_file import key_name
+from pendubot.cosim.toml_file import key_name
 from plant_src.pendubot_dynamics import PAPER_PARAMETERS, POSITIVE_PARAMETERS
 
 MODES = ("sampled-data", "jacobi")

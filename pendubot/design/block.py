@@ -1,0 +1,65 @@
+"""The [design] block of a scenario turned into FMU parameter values (K; Ad, Bd, Qn, Rn, M, P0), as a pure function.
+
+    designed = designed_values(scenario)          # {"lqr": {"K1": ..}, "kalman": {"Ad_11": .., ...}}
+    scenario = scenario.with_designed(designed)   # values written in the file win over designed ones
+"""
+import numpy as np
+
+from pendubot.cosim.scenario import ScenarioError
+from pendubot.design import lqg
+from plant_src.pendubot_dynamics import PendubotParameters
+
+
+def designed_values(scenario):
+    """{component: {parameter: value}}: K, Ad, Bd, Qn, Rn, M, P0 computed from the scenario's [design] block with
+    python-control ({} without one). The scenario is not changed (Scenario.with_designed adds the values). A design
+    that fails (a weight that is not positive definite, a sampling time for which the Riccati equation has no
+    solution) is a ScenarioError naming the file, the line of [design] and the settings."""
+    d = scenario.design
+    if not d:
+        return {}
+    try:
+        return _designed_values(scenario, d)
+    except ScenarioError:
+        raise
+    except Exception as exc:  # python-control, scipy: LinAlgError, ValueError, ControlArgument ...
+        ts = d.get("Ts_s", scenario.step_s)
+        raise scenario.error(("design",), f"the [design] block cannot be computed with Ts_s = {ts:g} s (the "
+                                         f"experiment's step_s unless given) and its weights: "
+                                         f"{type(exc).__name__}: {exc}; check Ts_s, lqr_Q, lqr_R, Qn and Rn") from None
+
+
+def _designed_values(scenario, d):
+    params = PendubotParameters.paper(**d.get("plant", {}))
+    A, B = lqg.linear_model(params)
+    ts = float(d.get("Ts_s", scenario.step_s))
+    designed = {}
+    if "lqr_component" in d:
+        Q = _matrix(d.get("lqr_Q", np.diag(lqg.PAPER_LQR_Q).tolist()), 4, "design.lqr_Q", scenario)
+        R = _matrix(d.get("lqr_R", 1.0), 1, "design.lqr_R", scenario)
+        discrete = d.get("lqr_method", "continuous") == "discrete"   # the schema allows continuous and discrete
+        K = lqg.lqr_gain(A, B, Q, R, ts_s=ts if discrete else None).ravel()
+        designed[d["lqr_component"]] = {f"K{i + 1}": float(k) for i, k in enumerate(K)}
+    if "kalman_component" in d:
+        Qn = _matrix(d.get("Qn", np.diag(lqg.PAPER_QN).tolist()), 4, "design.Qn", scenario)
+        Rn = _matrix(d.get("Rn", np.diag(lqg.PAPER_RN_FOR_L).tolist()), 2, "design.Rn", scenario)
+        Ad, Bd = lqg.discretize_zoh(A, B, ts)
+        kal = lqg.DiscreteKalmanDesign(Ad, Qn, Rn)
+        values = {}
+        for name, mat in (("Ad", Ad), ("Qn", Qn), ("Rn", Rn), ("M", kal.M), ("P0", (kal.P + kal.P.T) / 2)):
+            values.update({f"{name}_{i + 1}{j + 1}": float(mat[i, j]) for i in range(mat.shape[0])
+                           for j in range(mat.shape[1])})
+        values.update({f"Bd_{i + 1}": float(Bd[i, 0]) for i in range(4)})
+        designed[d["kalman_component"]] = values
+    return designed
+
+
+def _matrix(value, n, key, scenario):
+    a = np.atleast_1d(np.array(value, dtype=float))
+    if a.shape == (n,):
+        a = np.diag(a)
+    elif n == 1 and a.shape == (1,):
+        a = a.reshape(1, 1)
+    if a.shape != (n, n):
+        raise scenario.error(tuple(key.split(".")), f"{key} must be a list of {n} diagonal entries or a {n}x{n} matrix")
+    return a

@@ -1,0 +1,1 @@
+"""Running one scenario: design, master, recording, metrics, result files (runner) and figures (plots)."""
