@@ -309,7 +309,7 @@ SURVIVOR = textwrap.dedent(r"""
             fmu.close()
             fatal = [m for m in fmu.messages if m[0] == "fatal"]
             assert not fatal, fatal
-    print("statuses", sorted(set(statuses)))
+    print("statuses", sorted({int(s) for s in statuses}))
     print("SURVIVED")
 """)
 

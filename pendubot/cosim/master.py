@@ -23,13 +23,11 @@ from collections import defaultdict
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
 
-from pendubot.fmi import logger as fmi_logging
 from pendubot.fmi import values as fmi_values
+from pendubot.fmi.instance import FmuInstance, Status
 from pendubot.cosim.scenario import ScenarioError
 
-STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
 class SimulationError(RuntimeError):
@@ -75,43 +73,33 @@ def implausible(variable, value):
     return None
 
 
-class Instance:
-    """One loaded FMU: description, variables by name, the fmpy slave and the log messages it sent."""
+class Instance(FmuInstance):
+    """One FMU of the scenario (pendubot.fmi.instance.FmuInstance): loading mistakes are ScenarioErrors, and it is
+    extracted once per process."""
 
     def __init__(self, name, path):
-        self.name, self.path = name, path
         try:
-            self.description = read_model_description(str(path))
+            description = read_model_description(str(path))
         except Exception as exc:
             raise ScenarioError(f"component {name}: {path} is not a valid FMU ({exc})") from None
-        if self.description.coSimulation is None:
+        if description.coSimulation is None:
             raise ScenarioError(f"component {name}: {path.name} is not a co-simulation FMU")
-        if self.description.fmiVersion != "2.0":
-            raise ScenarioError(f"component {name}: {path.name} is FMI {self.description.fmiVersion}; "
+        if description.fmiVersion != "2.0":
+            raise ScenarioError(f"component {name}: {path.name} is FMI {description.fmiVersion}; "
                                 "this master runs FMI 2.0 co-simulation FMUs")
-        self.vars = {v.name: v for v in self.description.modelVariables}
-        self.messages = []
+        super().__init__(path, name, description)
         self.unzip_dir = None
-        self.slave = None
-        self.fatal = False
 
     def instantiate(self):
         self.unzip_dir = extracted(self.path)
-        self.log_name = fmi_logging.register(self.name, self._log)
-        self.slave = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzip_dir,
-                               modelIdentifier=self.description.coSimulation.modelIdentifier,
-                               instanceName=self.log_name)
-        self.slave.instantiate(loggingOn=True, callbacks=fmi_logging.callbacks())
-
-    def _log(self, status, message):
-        self.messages.append((STATUS.get(status, str(status)), message))
+        super().instantiate(self.unzip_dir)
 
     def variable(self, var_name, scenario=None, key=()):
         try:
-            return self.vars[var_name]
+            return self.variables[var_name]
         except KeyError:
-            close = [n for n in self.vars if n.lower() == var_name.lower()] or difflib.get_close_matches(
-                var_name, list(self.vars), n=1)
+            close = [n for n in self.variables if n.lower() == var_name.lower()] or difflib.get_close_matches(
+                var_name, list(self.variables), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             msg = (f"component {self.name} ({self.path.name}) has no variable {var_name!r}{hint}; "
                    f"its inputs: {self.names('input')}, outputs: {self.names('output')}, "
@@ -131,18 +119,11 @@ class Instance:
     def feedthrough_inputs(self):
         return set().union(*self.output_dependencies().values()) if self.description.outputs else set()
 
-    def log_text(self, last=5):
-        return " | ".join(f"[{s}] {m}" for s, m in self.messages[-last:]) or "(no log message)"
-
     def free(self):
-        if self.slave is not None and not self.fatal:
-            try:
-                self.slave.freeInstance()
-            except Exception:
-                pass
-        if self.slave is not None:
-            fmi_logging.release(self.log_name)
-            self.slave = None
+        try:
+            super().free()
+        except Exception:   # freeing runs in the master's finally: it must not hide the run's own error
+            pass
 
 
 _EXTRACTED = {}  # (FMU path, size, mtime) -> folder, one per FMU file and process
@@ -227,7 +208,7 @@ class Master:
                 self._check_value(sc, name, v, comp.values[var_name])
         self.record = [(self.instances[i], self.instances[i].variable(v, sc, ("record", n)))
                        for n, (i, v) in enumerate(sc.record)] or [
-            (inst, inst.vars[n]) for inst in self.instances.values() for n in inst.names("output")]
+            (inst, inst.variables[n]) for inst in self.instances.values() for n in inst.names("output")]
         for inst in self.instances.values():
             cs = inst.description.coSimulation
             fixed = not getattr(cs, "canHandleVariableCommunicationStepSize", True)
@@ -282,13 +263,11 @@ class Master:
         """fn(*args); an FMI error becomes a SimulationError naming the FMU, `what` (a text, or a function
         giving it: only built on failure, off the hot path), the time and the FMU's log."""
         try:
-            return fn(*args)
+            return inst.call(fn, *args)   # an fmi2Fatal latches inst.fatal: no further call, not even freeInstance
         except FMICallException as exc:
-            if exc.status == 4:  # fmi2Fatal: no further call on this FMU, not even freeInstance
-                inst.fatal = True
             what = what() if callable(what) else what
             raise SimulationError(f"FMU {inst.name} ({inst.path.name}): {what} at t = {self.time:.6g} s returned "
-                                  f"{STATUS.get(exc.status, exc.status)}: {inst.log_text()}") from None
+                                  f"{Status.name_of(exc.status).title()}: {inst.log_text()}") from None
 
     def set_value(self, inst, var, value):
         self.set_values(inst, [var], [value])
@@ -308,7 +287,7 @@ class Master:
                 self.call(inst, "setupExperiment", inst.slave.setupExperiment, None, sc.start_s, sc.stop_s)
                 self.call(inst, "enterInitializationMode", inst.slave.enterInitializationMode)
                 for var_name, value in sc.components[inst.name].values.items():
-                    self.set_value(inst, inst.vars[var_name], value)
+                    self.set_value(inst, inst.variables[var_name], value)
             self.exchange(sampled=True)
             for inst in self.instances.values():
                 self.call(inst, "exitInitializationMode", inst.slave.exitInitializationMode)
@@ -440,7 +419,7 @@ class TimedEvents:
         for ev in self.events:
             if ev.value is not None and abs(master.time - ev.at_s) < 0.5 * self.step_s:
                 inst = master.instances[ev.variable[0]]
-                master.set_value(inst, inst.vars[ev.variable[1]], ev.value)
+                master.set_value(inst, inst.variables[ev.variable[1]], ev.value)
 
     def transform(self, master, inst, var, value):
         for ev in self.events:

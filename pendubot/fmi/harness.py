@@ -17,19 +17,16 @@ import shutil
 from pathlib import Path
 
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave, fmi2OK
-from fmpy.fmi1 import FMICallException
 
-from pendubot.fmi import logger as fmi_logging
 from pendubot.fmi import values as fmi_values
-
-STATUS_NAMES = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+from pendubot.fmi.instance import FmuInstance, Status
 
 
 class FmuHarness:
     def __init__(self, path, instance_name=None, unzip_dir=None):
         self.path = Path(path)
-        self.description = read_model_description(str(self.path))
+        self.instance = FmuInstance(self.path, instance_name or self.path.stem)
+        self.description = self.instance.description
         self._own_dir = unzip_dir is None
         if unzip_dir is not None and (Path(unzip_dir) / "modelDescription.xml").exists():
             # a folder this FMU was already extracted to (e.g. by another instance, which shares its binary):
@@ -41,25 +38,20 @@ class FmuHarness:
             self.unzip_dir = str(unzip_dir)
         else:
             self.unzip_dir = extract(str(self.path), unzipdir=unzip_dir)
-        self.variables = {v.name: v for v in self.description.modelVariables}
-        self.messages = []
-        self.fatal = False  # set on fmi2Fatal: pythonfmu has then dropped the instance, and calls on it can crash
-        self.instance_name = fmi_logging.register(instance_name or self.path.stem, self._log)
-        self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzip_dir,
-                             modelIdentifier=self.description.coSimulation.modelIdentifier,
-                             instanceName=self.instance_name)
-        self.fmu.instantiate(loggingOn=True, callbacks=fmi_logging.callbacks())
+        self.variables = self.instance.variables
+        self.messages = self.instance.messages
+        self.instance.instantiate(self.unzip_dir)
+        self.fmu = self.instance.slave
+        self.instance_name = self.instance.log_name
         self.start_time = 0.0
         self.step_count = 0
         self.step_size = None
-        self.last_status = fmi2OK
-        self._initialized = False  # exitInitializationMode was called (so terminate is due before free)
-        self._terminated = False
+        self.last_status = Status.OK
         self._freed = False
 
-    def _log(self, status, message):
-        self.fatal = self.fatal or status == 4
-        self.messages.append((STATUS_NAMES.get(status, str(status)), message))
+    @property
+    def fatal(self):
+        return self.instance.fatal
 
     @property
     def time(self):
@@ -68,12 +60,7 @@ class FmuHarness:
     def _call(self, function, *args):
         """An FMI call through fmpy, as its status code: fmpy raises on fmi2Error and above."""
         self._check_alive()
-        try:
-            function(*args)
-            return fmi2OK
-        except FMICallException as exc:
-            self.fatal = self.fatal or exc.status == 4
-            return exc.status
+        return self.instance.status(function, *args)
 
     def initialize(self, start_time=0.0, stop_time=None, **values):
         """setupExperiment, enterInitializationMode, set values by name, exitInitializationMode; returns the worst
@@ -81,11 +68,11 @@ class FmuHarness:
         self.start_time = start_time
         status = max(self._call(self.fmu.setupExperiment, None, start_time, stop_time),
                      self._call(self.fmu.enterInitializationMode), self.set(**values))
-        self._initialized = True
+        self.instance.initialized = True
         return max(status, self._call(self.fmu.exitInitializationMode))
 
     def terminate(self):
-        self._terminated = True
+        self.instance.terminated = True
         return self._call(self.fmu.terminate)
 
     def variable(self, name):
@@ -103,7 +90,7 @@ class FmuHarness:
         """Set by name; returns the worst status (fmi2Error for a value the FMU refuses)."""
         variables = [self.variable(name) for name in values]
         return max([self._call(fmi_values.set_values, self.fmu, [v], [x]) for v, x in zip(variables, values.values())],
-                   default=fmi2OK)
+                   default=Status.OK)
 
     def get(self, *names):
         """One value for one name, a list for several."""
@@ -118,37 +105,27 @@ class FmuHarness:
         elif not math.isclose(step_size, self.step_size, rel_tol=0, abs_tol=1e-15):
             raise ValueError("FmuHarness keeps one step size (time from an integer counter); use do_step for others")
         self.last_status = self.do_step(self.time, step_size)
-        if self.last_status == fmi2OK:
+        if self.last_status == Status.OK:
             self.step_count += 1
-        return self.last_status == fmi2OK
+        return self.last_status == Status.OK
 
     def do_step(self, current_time, step_size):
         """Raw doStep returning the FMI status code (no exception on non-OK)."""
         if self.fatal:
-            return 4  # fmi2Fatal, without calling the destroyed instance
-        try:
-            return self.fmu.fmi2DoStep(self.fmu.component, current_time, step_size, True)
-        except FMICallException as exc:
-            self.fatal = self.fatal or exc.status == 4
-            return exc.status
+            return Status.FATAL  # without calling the destroyed instance
+        return self.instance.status(self.fmu.fmi2DoStep, self.fmu.component, current_time, step_size, True)
 
     def errors(self):
-        return [text for status, text in self.messages if status in ("error", "fatal", "discard")]
+        return self.instance.errors()
 
     def close(self):
         if self._freed:
             return
         self._freed = True
-        if self.fatal:  # the FMU refuses every call after fmi2Fatal; pythonfmu's part of it is leaked by design
-            return
         try:
-            if self._initialized and not self._terminated:
-                self._terminated = True
-                self.fmu.terminate()
+            self.instance.free()
         finally:
-            self.fmu.freeInstance()
-            fmi_logging.release(self.instance_name)
-            if self._own_dir:
+            if self._own_dir and not self.fatal:
                 shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
     def __enter__(self):
