@@ -9,6 +9,7 @@ import sys
 import threading
 import time as _time
 from dataclasses import dataclass, field, replace
+from enum import Enum
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,21 @@ from pendubot.run.metrics import compute_metrics, metric_variables
 
 
 
+class Failure(str, Enum):
+    """Why a run did not finish ("" when it did). The sweep's error_kind column holds these values."""
+    NONE = ""
+    TIMEOUT = "timeout"          # longer than its wall-time budget (Deadline)
+    FMU_ERROR = "fmu_error"      # an FMU call returned fmi2Error or fmi2Fatal
+    DIVERGED = "diverged"        # an FMU error after the state had left the balance region (sweeps)
+    CRASH = "crash"              # the worker process died (sweeps)
+    EXCEPTION = "exception"      # anything else: an observer, a manipulator, the set-up
+    INTERRUPTED = "interrupted"  # Ctrl-C
+
+
+class RunTimeout(SimulationError):
+    """The run took longer than its wall-time budget."""
+
+
 @dataclass
 class RunResult:
     scenario: Scenario
@@ -29,6 +45,7 @@ class RunResult:
     metrics: dict = field(default_factory=dict)
     status: str = "ok"
     error: str = ""
+    failure: Failure = Failure.NONE
     wall_s: float = 0.0
     files: list = field(default_factory=list)
 
@@ -88,7 +105,7 @@ class Deadline:
 
     def on_step(self, master, k, t):
         if _time.perf_counter() - self.started > self.deadline_s:
-            raise SimulationError(f"timeout: the run took more than {self.deadline_s:g} s of wall time; "
+            raise RunTimeout(f"timeout: the run took more than {self.deadline_s:g} s of wall time; "
                                   f"stopped at t = {t:.6g} s")
 
     def on_end(self, master):
@@ -174,20 +191,24 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
     master = Master(scenario, observers=own + list(observers), warn=warn)
     if scenario.events:
         master.manipulators.append(TimedEvents(scenario, master.instances))
-    status, error = "ok", ""
+    status, error, failure = "ok", "", Failure.NONE
     t0 = _time.perf_counter()
     with interrupt:   # until the record is written, Ctrl-C only asks the run to stop (see Interrupt)
         try:
             master.run()
+        except RunTimeout as exc:
+            status, error, failure = "failed", str(exc), Failure.TIMEOUT
         except SimulationError as exc:
-            status, error = "failed", str(exc)
+            status, error, failure = "failed", str(exc), Failure.FMU_ERROR
         except KeyboardInterrupt:
             status, error = "interrupted", f"interrupted (SIGINT) at t = {master.time:.6g} s"
+            failure = Failure.INTERRUPTED
         except Exception as exc:  # an observer or a manipulator raised: keep what was recorded
             status, error = "failed", f"{type(exc).__name__} in the run at t = {master.time:.6g} s: {exc}"
+            failure = Failure.EXCEPTION
         wall = _time.perf_counter() - t0
         time, signals = recorder.arrays()
-        result = RunResult(scenario, time, signals, status=status, error=error, wall_s=wall)
+        result = RunResult(scenario, time, signals, status=status, error=error, failure=failure, wall_s=wall)
         if len(time):
             result.metrics = compute_metrics(scenario, time, signals)
         if out_dir is not None:

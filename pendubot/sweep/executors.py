@@ -4,6 +4,7 @@ import os
 import time
 from collections import deque
 
+from pendubot.run.runner import Failure
 from pendubot.sweep.spec import SweepError
 from pendubot.sweep.worker import failed_row, run_spec, worker_init
 
@@ -107,11 +108,11 @@ class LocalPoolExecutor:
                     broken = True
                     if alone:
                         ready.append(failed_row(spec, "worker process died while running this run, also when run "
-                                                       "alone (a crash inside an FMU or the interpreter)", "crash"))
+                                                       "alone (a crash inside an FMU or the interpreter)", Failure.CRASH))
                     else:
                         suspects.append(spec)
                 except Exception as exc:   # e.g. the spec or the row could not be pickled
-                    ready.append(failed_row(spec, f"worker error: {type(exc).__name__}: {exc}", "exception"))
+                    ready.append(failed_row(spec, f"worker error: {type(exc).__name__}: {exc}", Failure.EXCEPTION))
             now = time.perf_counter()
             overdue = [f for f, (spec, t0, _) in inflight.items()
                        if spec.timeout_s and now - t0 > spec.timeout_s + self._grace(spec)]
@@ -119,7 +120,7 @@ class LocalPoolExecutor:
                 spec, t0, _ = inflight.pop(future)
                 ready.append(failed_row(spec, f"timeout: no answer after {now - t0:.0f} s (limit {spec.timeout_s:g} "
                                                "s); the run hung inside an FMU call and its worker was killed",
-                                         "timeout"))
+                                         Failure.TIMEOUT))
             if broken or overdue:   # the pool is gone (or must go): its other runs are run again
                 for spec, _, alone in inflight.values():
                     if broken:
@@ -230,7 +231,7 @@ class DaskExecutor:
                 try:
                     ready.append(future.result())
                 except Exception as exc:
-                    kind = "crash" if type(exc).__name__ == "KilledWorker" else "exception"
+                    kind = Failure.CRASH if type(exc).__name__ == "KilledWorker" else Failure.EXCEPTION
                     ready.append(failed_row(spec, f"worker error: {type(exc).__name__}: {exc}", kind))
                 future.release()
             now = time.perf_counter()
@@ -242,7 +243,7 @@ class DaskExecutor:
                     future.cancel()
                     ready.append(failed_row(spec, f"timeout: no answer after {now - t0:.0f} s (limit "
                                                    f"{spec.timeout_s:g} s); given up (its Dask worker may stay busy)",
-                                             "timeout"))
+                                             Failure.TIMEOUT))
             yield from ready
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from pendubot.atomic import replacing
 from pendubot.provenance import provenance
 from pendubot.cosim.scenario import ScenarioError
+from pendubot.run.runner import Failure
 from pendubot.sweep.executors import make_executor
 from pendubot.sweep.expand import expand
 from pendubot.sweep.spec import Sweep, SweepError, load_sweep
@@ -85,7 +86,7 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
                              f"--resume to continue it, or choose another --out (or delete {out})")
         current = {s.run_id for s in specs}
         # a run whose worker died (error_kind "crash") is tried again on --resume; every other row is final
-        todo = [s for s in specs if s.run_id not in done or done[s.run_id].get("error_kind") == "crash"]
+        todo = [s for s in specs if s.run_id not in done or done[s.run_id].get("error_kind") == Failure.CRASH.value]
         skipped = len(specs) - len(todo)
         if limit is not None:
             todo = todo[:max(0, int(limit))]

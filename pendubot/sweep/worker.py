@@ -9,6 +9,7 @@ import warnings as _warnings
 from dataclasses import replace
 
 from pendubot.cosim.scenario import ScenarioError, scenario_from_file
+from pendubot.run.runner import Failure, run_scenario
 from pendubot.sweep.expand import resolve_base
 from pendubot.cosim.toml_file import TomlFile
 
@@ -61,25 +62,21 @@ def run_spec(spec):
 
 
 def _run_spec(spec):
-    from pendubot.run.runner import run_scenario
     t0, cpu0 = time.perf_counter(), time.process_time()
     row = spec.inputs()
     warnings = []
-    status, error, metrics, steps, series = "failed", "", {}, 0, None
+    failure, error, metrics, steps, series = Failure.EXCEPTION, "", {}, 0, None
     try:
         scenario = build_scenario(spec)
         with _warnings.catch_warnings():   # numpy on a run that failed at its first step: empty means
             _warnings.filterwarnings("ignore", category=RuntimeWarning)   # and overflow in a diverged run's metrics
             result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s)
-        status = "ok" if result.status == "ok" else "failed"
-        error, metrics, steps = result.error, result.metrics, len(result.time)
+        failure, error, metrics, steps = result.failure, result.error, result.metrics, len(result.time)
         if spec.timeseries:
             series = {"time": result.time, **result.signals}
-    except KeyboardInterrupt:
-        raise
-    except BaseException as exc:  # noqa: BLE001: a run's failure must never escape into the sweep
-        status, error = "failed", f"{type(exc).__name__}: {exc}"
-    row.update(_outcome(status, error, metrics))
+    except (Exception, SystemExit) as exc:   # a run's failure must never escape into the sweep (Ctrl-C does)
+        error = f"{type(exc).__name__}: {exc}"
+    row.update(_outcome(failure, error, metrics))
     row["steps"] = steps
     row["wall_s"] = time.perf_counter() - t0
     row["cpu_s"] = time.process_time() - cpu0
@@ -91,37 +88,21 @@ def _run_spec(spec):
     return row
 
 
-def _outcome(status, error, metrics):
-    kind = _error_kind(status, error)
-    if kind == "fmu_error" and metrics.get("balanced") is False:
-        kind = "diverged"   # the state had left the balance region before the FMU gave up
-    out = {"status": status, "success": bool(status == "ok" and metrics.get("balanced", True)),
-           "error_kind": kind, "error": error}
+def _outcome(failure, error, metrics):
+    if failure == Failure.FMU_ERROR and metrics.get("balanced") is False:
+        failure = Failure.DIVERGED   # the state had left the balance region before the FMU gave up
+    ok = failure == Failure.NONE
+    out = {"status": "ok" if ok else "failed", "success": bool(ok and metrics.get("balanced", True)),
+           "error_kind": Failure(failure).value, "error": error}
     for name, value in metrics.items():
         out[f"metric.{name}"] = bool(value) if isinstance(value, bool) else float(value)
     return out
 
 
-def _error_kind(status, error):
-    if status == "ok":
-        return ""
-    text = error.lower()
-    if text.startswith("timeout"):
-        return "timeout"
-    if "non-finite" in text or "not finite" in text:
-        return "diverged"
-    if text.startswith("worker"):
-        return "crash"
-    if text.startswith("fmu "):
-        return "fmu_error"
-    return "exception"
-
-
-def failed_row(spec, error, kind=None):
+def failed_row(spec, error, failure):
+    """The row of a run that gave no result (its worker died, timed out or raised), with its Failure."""
     row = spec.inputs()
-    row.update(_outcome("failed", error, {}))
-    if kind:
-        row["error_kind"] = kind
+    row.update(_outcome(failure, error, {}))
     row.update(steps=0, wall_s=float("nan"), cpu_s=float("nan"), worker="", worker_peak_rss_mb=float("nan"),
                warnings="")
     return row
