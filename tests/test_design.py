@@ -3,7 +3,7 @@
 Reference values:
 - "paper" = /work/shared/paper/000_921374d8a9f63e28.txt, Section III: K = [-59.8531, -38.7811, -59.8290, -37.1507],
   L (4x2); Qn = 1e-14 I and Rn = diag(0.001, 0.001) as printed; Ts = 0.01 s. Transcribed independently below.
-- DESIGN.md section 2: the slow closed-loop mode of the paper's K is about -0.4 1/s.
+- docs/design.md: the slow closed-loop mode of the paper's K is about -0.4 1/s.
 - Riccati equations: textbook continuous ARE A'P + PA - PBR^-1B'P + Q = 0 (paper eq. (10)) and the discrete filter
   DARE P = A P A' - A P C'(C P C' + Rn)^-1 C P A' + Qn, evaluated here with numpy.
 """
@@ -89,7 +89,7 @@ def test_lqr_riccati_residual(model):
 
 
 def test_closed_loop_eigenvalues_and_slow_mode(model):
-    # reference: DESIGN.md section 2: the paper's K has a slow closed-loop mode of about -0.4 1/s
+    # reference: docs/design.md: the paper's K has a slow closed-loop mode of about -0.4 1/s
     # (computed: -0.4011; others -1.5535 +- 0.0139j and -22.99)
     A, B, _, _ = model
     eig = np.linalg.eigvals(A - B @ PAPER_K)

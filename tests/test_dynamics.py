@@ -24,7 +24,7 @@ PAPER_CTRB = np.array([[0, 20.1247, 0, 163.3154], [20.1247, 0, 163.3154, 0],
 PAPER_O = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, 1],
                     [7.8312, 0, -0.2631, 0], [-5.8583, 0, 2.8783, 0],
                     [0, 7.8312, 0, -0.2631], [0, -5.8583, 0, 2.8783]])
-# Table 2 of the paper (and DESIGN.md section 2)
+# Table 2 of the paper (docs/design.md)
 TABLE2 = dict(m1=0.1, m2=0.08, l1=0.3, l2=0.4, lc1=0.17, lc2=0.21, I1=0.04, I2=0.06)
 
 
@@ -78,7 +78,7 @@ def test_paper_constants_in_design_match_own_transcription():
     assert np.array_equal(paper.PAPER_CONTROLLABILITY, PAPER_CTRB), "paper.PAPER_CONTROLLABILITY differs from (5)"
     for k, v in TABLE2.items():
         assert dyn.PAPER_PARAMETERS[k] == v, f"PAPER_PARAMETERS[{k!r}] = {dyn.PAPER_PARAMETERS[k]} != Table 2 {v}"
-    assert dyn.PAPER_PARAMETERS["g"] == 9.81  # DESIGN.md section 2: g = 9.81 reproduces A and B
+    assert dyn.PAPER_PARAMETERS["g"] == 9.81  # docs/design.md: g = 9.81 reproduces A and B
 
 
 def test_linearize_top_reproduces_paper_A_B():

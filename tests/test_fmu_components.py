@@ -3,7 +3,7 @@ and several instances in one process.
 
 References: the plain modules the FMUs wrap (plant_src.pendubot_dynamics, controller_src.pendubot_noise,
 controller_src.pendubot_kalman with controller_src.pendubot_kalman_defaults, controller_src.pendubot_lqr), run
-here in the test process on the same inputs; scipy's DOP853 for the plant's accuracy; DESIGN.md sections 3-5 for
+here in the test process on the same inputs; scipy's DOP853 for the plant's accuracy; docs/fmus.md for
 the interface (units, dependencies, default experiment).
 """
 import math
@@ -30,7 +30,7 @@ MODELS = tuple(source.model for source in FMU_SOURCES)
 STEP_S = 0.01
 DEG_PER_RAD = 180.0 / math.pi
 
-# Angles and angular rates of each model (DESIGN.md section 2: q1 from the horizontal, q2 relative to link 1).
+# Angles and angular rates of each model (docs/design.md: q1 from the horizontal, q2 relative to link 1).
 ANGLES = {
     "PendubotPlant": {"q1", "q2", "q1_0", "q2_0"},
     "NoiseSource": set(),
@@ -43,7 +43,7 @@ RATES = {
     "KalmanEstimator": {"qd1", "qd2", "qd1_0", "qd2_0"},
     "LqrGain": {"qd1", "qd2"},
 }
-# Output -> the inputs it depends on directly (DESIGN.md section 4).
+# Output -> the inputs it depends on directly (docs/fmus.md, the tables of each FMU).
 DEPENDENCIES = {
     "PendubotPlant": {name: [] for name in ("q1", "q2", "qd1", "qd2", "energy")},
     "NoiseSource": {f"y{i}": [f"u{i}"] for i in range(1, 5)},
@@ -277,7 +277,7 @@ def test_kalman_matches_discrete_kalman_filter(open_fmu, form, gain_mode, P0):
 
 @pytest.mark.parametrize("form", [0, 1], ids=["filter", "predictor"])
 def test_kalman_output_dependence_on_the_current_measurement(open_fmu, form):
-    # DESIGN.md 4: the filter form x(k|k) uses y_k when read; the predictor form x(k|k-1) does not
+    # docs/fmus.md (KalmanEstimator, form): the filter form x(k|k) uses y_k when read; the predictor form x(k|k-1) does not
     fmu = open_fmu("KalmanEstimator")
     fmu.initialize(form=form)
     for k in range(5):

@@ -1,7 +1,7 @@
 """getFMUstate / setFMUstate / serialize / deserialize round trips through fmpy's FMU2Slave.
 
 Reference: the same FMU run without interruption, with the same scripted inputs. Continuing from a restored
-state must give bit-identical outputs (DESIGN.md section 5: the internal state - plant state, filter estimate
+state must give bit-identical outputs (docs/fmus.md: the internal state - plant state, filter estimate
 and covariance, random generator - must be part of the FMU state, not only the registered variables).
 """
 import math

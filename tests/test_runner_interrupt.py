@@ -5,7 +5,7 @@ never become a KeyboardInterrupt there (pythonfmu would answer fmi2Fatal and the
 The in-process tests check the mechanism: the handler only records the request, the run stops at the next
 communication point, and the previous handler is back afterwards (also after a failure), is left alone when SIGINT
 is ignored (sweep workers), and nothing is installed off the main thread.
-Reference: what the runner promises (README "The runner never loses results"): exit code 130, metrics.json with
+Reference: what the runner promises (docs/scenarios.md, "The runner never loses results"): exit code 130, metrics.json with
 status "interrupted", the recorded points in timeseries.csv, and no fatal error or traceback.
 """
 import json

@@ -155,7 +155,7 @@ def test_design_weight_axis_recomputes_the_gain_with_python_control(tmp_path):
         got = [scenario.components["lqr"].values[f"K{i}"] for i in range(1, 5)]
         np.testing.assert_allclose(got, K, rtol=1e-12)
     assert specs[0].design == {"lqr_R": 1.0, "plant.m1": 0.1}
-    # the paper's K (README) for the nominal weights
+    # the paper's K (docs/design.md) for the nominal weights
     np.testing.assert_allclose([sw.build_scenario(specs[0]).components["lqr"].values[f"K{i}"] for i in range(1, 5)],
                                [-59.8531, -38.7811, -59.8290, -37.1507], rtol=1e-5)
 
@@ -282,7 +282,7 @@ def test_same_results_with_1_and_2_local_workers_and_a_dask_cluster(tmp_path, da
     assert DETERMINISTIC(one.table).equals(DETERMINISTIC(dask.table))
     assert len(set(two.table.column("worker").to_pylist())) == 2
     assert len(set(dask.table.column("worker").to_pylist())) == 2
-    # LQG is far smoother than LQR on noisy states (README: RMS torque 10 times lower)
+    # LQG is far smoother than LQR on noisy states (docs/sweeps.md: RMS torque 4 to 12 times lower)
     rms = {(r["base"], r["noise_variance"]): r["median_rms_u"] for r in one.summary}
     assert rms[("lqg", 1e-3)] < 0.3 * rms[("lqr_noisy", 1e-3)]
     assert (tmp_path / "w2" / "vs_axis_noise_variance.png").is_file()

@@ -1,6 +1,6 @@
 """A fixed-step co-simulation master over fmpy's FMU2Slave, for any FMI 2.0 co-simulation FMU.
 
-Default mode "sampled-data" (DESIGN.md section 4): at each communication point t_k = t0 + k h (integer counter),
+Default mode "sampled-data" (docs/scenarios.md, "Co-simulation semantics"): at each communication point t_k = t0 + k h (integer counter),
 the outputs are evaluated in the order given by the FMUs' ModelStructure dependencies (an instance comes after
 every instance feeding one of its direct-feedthrough inputs), inputs without feedthrough are set last, and only
 then does every FMU step over [t_k, t_k + h]. No delay is added: the chain noise -> estimator -> controller

@@ -5,7 +5,7 @@ under resources/.
     scenario = import_ssp("lqg.ssp")              # a Scenario that pendubot.runner.run_scenario runs
     validate_ssp("lqg.ssp")                       # SSP 1.0 schema (fmpy.ssp.ssd.read_ssd) + inline values
 
-The file is written for libcosim's SSP reader (DESIGN.md section 6) as well as for the standard:
+The file is written for libcosim's SSP reader (docs/interop.md) as well as for the standard:
 - the literal prefixes ssd:, ssc:, ssv:, osp: (libcosim matches prefixes, not namespaces);
 - a type child on every connector (ssc:Real with its unit, ssc:Integer, ...), units declared in ssd:Units;
 - the communication step in the OSP FixedStepAlgorithm annotation of ssd:DefaultExperiment (libcosim fails
