@@ -54,7 +54,7 @@ def _report(result):
 def cmd_run(args):
     from pendubot.run.runner import run_scenario
     result = run_scenario(args.scenario, out_dir=args.out, overrides=_parse_sets(args.set), plot=args.plot,
-                          progress=sys.stderr.isatty(), mode=args.mode)
+                          progress=sys.stderr.isatty(), mode=args.mode, observers=args.observers)
     _report(result)
     for key in TABLE_METRICS:
         if key in result.metrics:
@@ -85,7 +85,7 @@ def cmd_paper(args):
 
 
 def cmd_export_ssp(args):
-    from pendubot.interop.ssp import export_ssp
+    from pendubot.interop.ssp_export import export_ssp
     out = export_ssp(args.scenario, args.out, overrides=_parse_sets(args.set))
     print(f"wrote {out}")
 
@@ -97,7 +97,9 @@ def cmd_list(args):
         print(f"{path.relative_to(DATA_ROOT)}: {data.get('title', '')}")
 
 
-def main(argv=None):
+def main(argv=None, observers=()):
+    """The `pendubot` command; returns its exit status. observers: more master observers (on_start, on_step,
+    on_end) for `pendubot run`, for a program that embeds the command."""
     parser = argparse.ArgumentParser(prog="pendubot", description=__doc__)
     parser.add_argument("--version", action="version", version=f"pendubot {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -132,6 +134,7 @@ def main(argv=None):
     p = sub.add_parser("list", help="list the shipped scenarios and sweeps")
     p.set_defaults(func=cmd_list)
     args = parser.parse_args(argv)
+    args.observers = list(observers)
     if getattr(args, "plot", False) and not args.out:
         parser.error("--plot needs --out DIR")
     from pendubot.cosim.master import SimulationError

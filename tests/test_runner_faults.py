@@ -57,18 +57,13 @@ def test_real_sigint_in_a_subprocess(tmp_path, sigint_as_in_a_terminal):
     writing what it had."""
     script = textwrap.dedent(f"""
         import os, signal, sys
-        from pendubot.cosim import master
+        from pendubot.cli import main
         class Kill:
             def on_start(self, m): pass
             def on_step(self, m, k, t):
                 if k == 100: os.kill(os.getpid(), signal.SIGINT)
             def on_end(self, m): pass
-        init = master.Master.__init__
-        def patched(self, scenario, observers=(), **kw):
-            init(self, scenario, observers=list(observers) + [Kill()], **kw)
-        master.Master.__init__ = patched
-        from pendubot.cli import main
-        sys.exit(main(["run", {str(LQG)!r}, "--out", {str(tmp_path)!r}]))
+        sys.exit(main(["run", {str(LQG)!r}, "--out", {str(tmp_path)!r}], observers=[Kill()]))
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
                           preexec_fn=sigint_as_in_a_terminal)

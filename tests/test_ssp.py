@@ -1,4 +1,5 @@
-"""SSP export/import (pendubot/interop/ssp.py) and libcosim runs of the exports (pendubot/interop/libcosim.py).
+"""SSP export and import (pendubot/interop/ssp_export.py, ssp_import.py, ssp_format.py) and libcosim runs of the
+exports (pendubot/interop/libcosim.py).
 
 - the export validates against the SSP 1.0 schema (fmpy's read_ssd, plus the inline parameter sets it skips),
   and holds what libcosim needs: literal prefixes, typed connectors with units, one binding per component with
@@ -22,7 +23,9 @@ from lxml import etree
 from pendubot.design.block import designed_values
 from pendubot.run.runner import run_scenario
 from pendubot.cosim.scenario import ScenarioError, load_scenario
-from pendubot.interop.ssp import NSMAP, export_ssp, import_ssp, validate_ssp
+from pendubot.interop.ssp_export import export_ssp
+from pendubot.interop.ssp_format import NSMAP, PB_ANNOTATION, validate_ssp
+from pendubot.interop.ssp_import import import_ssp
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ("lqr_nominal", "lqr_noisy", "lqg", "lqg_torque_disturbance")
@@ -68,6 +71,9 @@ def test_export_validates_and_binds_every_designed_value(exported, name):
         {f"resources/{c.fmu.name}" for c in scenario.components.values()})
     for literal in ("<ssd:System ", "<ssc:Real", "<ssv:ParameterSet", "<osp:FixedStepAlgorithm"):
         assert literal in text, f"libcosim matches the literal prefix {literal}"
+    # the annotation that keeps what SSP has no place for: its type is a file format, archives written by earlier
+    # versions must keep importing
+    assert PB_ANNOTATION == "org.pendubot.scenario" and f'type="{PB_ANNOTATION}"' in text
 
     root = etree.fromstring(text.encode())
     algo = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm",

@@ -12,133 +12,22 @@ after exitInitializationMode is a Jacobi one too (what an FMU uses over [t0, t0 
 right after initialization), so libcosim runs of our SSP exports match this mode (tests/test_ssp.py).
 
 Extension points in the style of libcosim: observers (on_start, on_step, on_end) see every communication point;
-manipulators change inputs or parameters at given times (see TimedEvents).
+manipulators change inputs or parameters at given times (see pendubot.cosim.events.TimedEvents).
 """
-import atexit
-import difflib
-import math
-import shutil
-import tempfile
 from collections import defaultdict
 
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
-from pendubot.fmi import values as fmi_values
-from pendubot.fmi.instance import FmuInstance, Status
+from pendubot.cosim.instances import Instance
 from pendubot.cosim.scenario import ScenarioError
+from pendubot.cosim.values import implausible, value_problem
+from pendubot.fmi import values as fmi_values
+from pendubot.fmi.instance import Status
 
 
 
 class SimulationError(RuntimeError):
     """An FMU returned an error: names the FMU, the call, the time and the FMU's own log text."""
-
-
-VALUE_TYPES = {"Real": "a number", "Integer": "an integer", "Enumeration": "an integer", "Boolean": "true or false",
-               "String": "a string"}
-
-
-def value_problem(variable, value):
-    """Why `value` cannot be given to `variable` (an fmpy ModelVariable), or None. Integers stay integers: 7.5 for an
-    Integer is refused, not truncated."""
-    kind = variable.type
-    if kind == "Boolean":
-        ok = isinstance(value, bool)
-    elif kind == "String":
-        ok = isinstance(value, str)
-    elif isinstance(value, bool) or not isinstance(value, (int, float)):
-        ok = False
-    else:
-        ok = kind == "Real" or float(value).is_integer()
-    if not ok:
-        return f"{variable.name} is {kind}: give {VALUE_TYPES.get(kind, kind)}, not {value!r}"
-    return bound_problem(variable, value)
-
-
-def bound_problem(variable, value):
-    """Why a number is outside the variable's declared min/max (modelDescription.xml), or None."""
-    low, high = (None if b is None else float(b) for b in (variable.min, variable.max))
-    if variable.type in ("Real", "Integer") and not ((low is None or value >= low) and (high is None or value <= high)):
-        span = f"in [{low:g}, {high:g}]" if low is not None and high is not None else (
-            f">= {low:g}" if low is not None else f"<= {high:g}")
-        return f"{variable.name} = {value!r} must be {span} (the FMU's declared min/max)"
-    return None
-
-
-def implausible(variable, value):
-    """A warning for a value that is possible but probably a mistake, or None."""
-    if getattr(variable, "unit", None) == "rad" and isinstance(value, (int, float)) and abs(value) > 2 * math.pi:
-        return (f"{variable.name} = {value!r} rad is more than one turn (2 pi = 6.283 rad); did you give degrees? "
-                f"{value!r} deg is {math.radians(value):.6g} rad")
-    return None
-
-
-class Instance(FmuInstance):
-    """One FMU of the scenario (pendubot.fmi.instance.FmuInstance): loading mistakes are ScenarioErrors, and it is
-    extracted once per process."""
-
-    def __init__(self, name, path):
-        try:
-            description = read_model_description(str(path))
-        except Exception as exc:
-            raise ScenarioError(f"component {name}: {path} is not a valid FMU ({exc})") from None
-        if description.coSimulation is None:
-            raise ScenarioError(f"component {name}: {path.name} is not a co-simulation FMU")
-        if description.fmiVersion != "2.0":
-            raise ScenarioError(f"component {name}: {path.name} is FMI {description.fmiVersion}; "
-                                "this master runs FMI 2.0 co-simulation FMUs")
-        super().__init__(path, name, description)
-        self.unzip_dir = None
-
-    def instantiate(self):
-        self.unzip_dir = extracted(self.path)
-        super().instantiate(self.unzip_dir)
-
-    def variable(self, var_name, scenario=None, key=()):
-        try:
-            return self.variables[var_name]
-        except KeyError:
-            close = [n for n in self.variables if n.lower() == var_name.lower()] or difflib.get_close_matches(
-                var_name, list(self.variables), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            msg = (f"component {self.name} ({self.path.name}) has no variable {var_name!r}{hint}; "
-                   f"its inputs: {self.names('input')}, outputs: {self.names('output')}, "
-                   f"parameters: {self.names('parameter')}")
-            raise (scenario.error(key, msg) if scenario else ScenarioError(msg)) from None
-
-    def names(self, causality):
-        return [v.name for v in self.description.modelVariables if v.causality == causality]
-
-    def output_dependencies(self):
-        """output name -> set of input names it depends on directly (all inputs when not declared)."""
-        inputs = set(self.names("input"))
-        return {u.variable.name: (inputs if u.dependencies is None else
-                                  {d.name for d in u.dependencies if d.causality == "input"})
-                for u in self.description.outputs}
-
-    def feedthrough_inputs(self):
-        return set().union(*self.output_dependencies().values()) if self.description.outputs else set()
-
-    def free(self):
-        try:
-            super().free()
-        except Exception:   # freeing runs in the master's finally: it must not hide the run's own error
-            pass
-
-
-_EXTRACTED = {}  # (FMU path, size, mtime) -> folder, one per FMU file and process
-
-
-def extracted(path):
-    """The folder an FMU is extracted to, once per process: runs after the first reuse it (no unzip, and no new
-    resources folder on sys.path for pythonfmu FMUs, whose Python modules stay loaded anyway). Removed at exit."""
-    stat = path.stat()
-    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
-    if key not in _EXTRACTED:
-        folder = tempfile.mkdtemp(prefix=f"pendubot_{path.stem}_")
-        _EXTRACTED[key] = extract(str(path), unzipdir=folder)
-        atexit.register(shutil.rmtree, folder, True)
-    return _EXTRACTED[key]
 
 
 class Master:
@@ -398,31 +287,3 @@ class Master:
 
 def _label(verb, variables):
     return lambda: f"{verb} {', '.join(v.name for v in variables)}"
-
-
-class TimedEvents:
-    """Manipulator for [[events]]: set a parameter/input at at_s (value), or offset a connected input (add)
-    from at_s until until_s (default: one step)."""
-
-    def __init__(self, scenario, master_instances):
-        self.events = scenario.events
-        self.step_s = scenario.step_s
-        for ev in self.events:
-            inst = master_instances[ev.variable[0]]
-            inst.variable(ev.variable[1], scenario, ev.key + ("variable",))
-
-    def _active(self, ev, t):
-        until = ev.until_s if ev.until_s is not None else ev.at_s + self.step_s
-        return ev.at_s - 1e-9 <= t < until - 1e-9
-
-    def before_exchange(self, master):
-        for ev in self.events:
-            if ev.value is not None and abs(master.time - ev.at_s) < 0.5 * self.step_s:
-                inst = master.instances[ev.variable[0]]
-                master.set_value(inst, inst.variables[ev.variable[1]], ev.value)
-
-    def transform(self, master, inst, var, value):
-        for ev in self.events:
-            if ev.add is not None and ev.variable == (inst.name, var.name) and self._active(ev, master.time):
-                value += ev.add
-        return value

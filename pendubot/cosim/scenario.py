@@ -107,8 +107,29 @@ def load_scenario(path, overrides=None):
 def scenario_from_file(file, overrides=None):
     """The Scenario of a TomlFile (file.data is checked against schema.SCENARIO and left unchanged)."""
     schema.check(file, schema.SCENARIO)
-    data, path = copy.deepcopy(file.data), file.path
-    exp = data["experiment"]
+    data = copy.deepcopy(file.data)
+    start_s, stop_s, step_s = _times(file, data["experiment"])
+    components = _components(file, data["components"], overrides)
+    refs = _References(file, components)
+    connections = [refs.connection(i, text) for i, text in enumerate(data.get("connections", []))]
+    record = [refs.variable(("record", i), text, "record entry") for i, text in enumerate(data.get("record", []))]
+    design = data.get("design", {})
+    for key in ("lqr_component", "kalman_component"):
+        if key in design:
+            refs.component(("design", key), design[key], f"design.{key}")
+    events = [_event(refs, i, ev, start_s, stop_s) for i, ev in enumerate(data.get("events", []))]
+    metrics = data.get("metrics", {})
+    for key in ("plant", "estimate", "measured"):
+        if key in metrics:
+            refs.component(("metrics", key), metrics[key], f"metrics.{key}")
+    if "torque" in metrics:
+        refs.variable(("metrics", "torque"), metrics["torque"], "metrics.torque")
+    return Scenario(file.path, data.get("title", file.path.stem), start_s, stop_s, step_s,
+                    data["experiment"].get("mode", "sampled-data"), components, connections, record, design, events,
+                    metrics, file)
+
+
+def _times(file, exp):
     start_s = float(exp.get("start_s", 0.0))
     stop_s, step_s = float(exp["stop_s"]), float(exp["step_s"])
     if not stop_s > start_s:
@@ -117,73 +138,66 @@ def scenario_from_file(file, overrides=None):
     if not whole_steps(start_s, stop_s, step_s):
         raise file.error(("experiment", "stop_s"), f"stop_s - start_s = {stop_s - start_s} is not a whole number of "
                                                    f"steps of {step_s} s; change stop_s or step_s")
-    mode = exp.get("mode", "sampled-data")
+    return start_s, stop_s, step_s
 
+
+def _components(file, tables, overrides):
     components = {}
-    for name, table in data["components"].items():
-        fmu = (path.parent / table["fmu"]).resolve()
+    for name, table in tables.items():
+        fmu = (file.path.parent / table["fmu"]).resolve()
         if not fmu.is_file():
             raise file.error(("components", name, "fmu"), f"components.{name}.fmu: file {fmu} not found; give a path "
                                                           "relative to the scenario file (run `pendubot build` if "
                                                           "fmus/ is empty)")
         components[name] = Component(name, fmu, table.get("values", {}))
-
     for key, value in (overrides or {}).items():
         inst, _, var = key.partition(".")
         if inst not in components or not var:
             raise ScenarioError(f"--set {key}: unknown component '{inst}'; components: {sorted(components)}")
         components[inst].values[var] = value
+    return components
 
-    def component_of(key_path, text, what):
+
+class _References:
+    """Checks that names in the file refer to its components; errors point at the key path given."""
+
+    def __init__(self, file, components):
+        self.file, self.components = file, components
+
+    def component(self, key_path, name, what):
+        if name not in self.components:
+            raise self.file.error(key_path, f"{what} = {name!r} is not a component; components: "
+                                            f"{sorted(self.components)}")
+        return name
+
+    def variable(self, key_path, text, what):
         inst, _, var = text.partition(".")
-        if inst not in components or not var:
-            raise file.error(key_path, f"{what} {text!r} must be \"inst.variable\" with inst one of "
-                                       f"{sorted(components)}")
+        if inst not in self.components or not var:
+            raise self.file.error(key_path, f"{what} {text!r} must be \"inst.variable\" with inst one of "
+                                            f"{sorted(self.components)}")
         return inst, var
 
-    connections = []
-    for i, text_c in enumerate(data.get("connections", [])):
-        m = CONNECTION.match(text_c)
+    def connection(self, i, text):
+        m = CONNECTION.match(text)
         if not m:
-            raise file.error(("connections", i), f"connection {text_c!r} is not of the form "
-                                                 "\"inst.output -> inst.input\"")
-        src = component_of(("connections", i), f"{m.group(1)}.{m.group(2)}", f"connection {text_c!r}: source")
-        dst = component_of(("connections", i), f"{m.group(3)}.{m.group(4)}", f"connection {text_c!r}: target")
-        connections.append(Connection(src, dst, text_c, ("connections", i)))
+            raise self.file.error(("connections", i), f"connection {text!r} is not of the form "
+                                                      "\"inst.output -> inst.input\"")
+        src = self.variable(("connections", i), f"{m.group(1)}.{m.group(2)}", f"connection {text!r}: source")
+        dst = self.variable(("connections", i), f"{m.group(3)}.{m.group(4)}", f"connection {text!r}: target")
+        return Connection(src, dst, text, ("connections", i))
 
-    record = [component_of(("record", i), r, "record entry") for i, r in enumerate(data.get("record", []))]
 
-    design = data.get("design", {})
-    for key in ("lqr_component", "kalman_component"):
-        if key in design and design[key] not in components:
-            raise file.error(("design", key), f"design.{key} = {design[key]!r} is not a component; components: "
-                                              f"{sorted(components)}")
-
-    events = []
-    for i, ev in enumerate(data.get("events", [])):
-        where = f"events[{i}]"
-        var = component_of(("events", i, "variable"), ev["variable"], f"{where}.variable")
-        if ("value" in ev) == ("add" in ev):
-            raise file.error(("events", i), f"{where} needs exactly one of value = (set) or add = (offset on an "
-                                            "input)")
-        at_s, until_s = float(ev["at_s"]), ev.get("until_s")
-        if not start_s <= at_s < stop_s:
-            raise file.error(("events", i, "at_s"), f"{where}.at_s = {at_s:g} is outside the run [{start_s:g}, "
-                                                    f"{stop_s:g}) s: it would never happen; move it or the "
-                                                    "experiment's stop_s")
-        if until_s is not None and not until_s > at_s:
-            raise file.error(("events", i, "until_s"), f"{where}.until_s = {until_s:g} must be after at_s = "
-                                                       f"{at_s:g}")
-        events.append(Event(at_s, var, ev.get("value"), ev.get("add"), None if until_s is None else float(until_s),
-                            ("events", i)))
-
-    metrics = data.get("metrics", {})
-    for key in ("plant", "estimate", "measured"):
-        if key in metrics and metrics[key] not in components:
-            raise file.error(("metrics", key), f"metrics.{key} = {metrics[key]!r} is not a component; components: "
-                                               f"{sorted(components)}")
-    if "torque" in metrics:
-        component_of(("metrics", "torque"), metrics["torque"], "metrics.torque")
-
-    return Scenario(path, data.get("title", path.stem), start_s, stop_s, step_s, mode, components, connections,
-                    record, design, events, metrics, file)
+def _event(refs, i, ev, start_s, stop_s):
+    where, file = f"events[{i}]", refs.file
+    var = refs.variable(("events", i, "variable"), ev["variable"], f"{where}.variable")
+    if ("value" in ev) == ("add" in ev):
+        raise file.error(("events", i), f"{where} needs exactly one of value = (set) or add = (offset on an input)")
+    at_s, until_s = float(ev["at_s"]), ev.get("until_s")
+    if not start_s <= at_s < stop_s:
+        raise file.error(("events", i, "at_s"), f"{where}.at_s = {at_s:g} is outside the run [{start_s:g}, "
+                                                f"{stop_s:g}) s: it would never happen; move it or the experiment's "
+                                                "stop_s")
+    if until_s is not None and not until_s > at_s:
+        raise file.error(("events", i, "until_s"), f"{where}.until_s = {until_s:g} must be after at_s = {at_s:g}")
+    return Event(at_s, var, ev.get("value"), ev.get("add"), None if until_s is None else float(until_s),
+                 ("events", i))

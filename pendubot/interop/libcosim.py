@@ -48,8 +48,8 @@ def run_ssp_in_libcosim(ssp_file, stop_s, step_s=None, variables=None, log_level
 
     log_output_level(getattr(CosimLogLevel, log_level.upper()))
     if step_s is None:
-        from pendubot.interop.ssp import _osp_step, _read_ssd_tree
-        step_s = _osp_step(_read_ssd_tree(ssp_file))
+        from pendubot.interop.ssp_format import osp_step, read_ssd_tree
+        step_s = osp_step(read_ssd_tree(ssp_file))
     step_ns = _nanoseconds(step_s, "step_s")
     try:
         execution = CosimExecution.from_ssp_file(str(ssp_file), step_size=step_ns)

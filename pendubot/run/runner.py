@@ -16,7 +16,8 @@ import numpy as np
 
 from pendubot.atomic import replacing
 from pendubot.provenance import provenance
-from pendubot.cosim.master import Master, SimulationError, TimedEvents
+from pendubot.cosim.events import TimedEvents
+from pendubot.cosim.master import Master, SimulationError
 from pendubot.cosim.scenario import Scenario, load_scenario
 from pendubot.run.metrics import compute_metrics, metric_variables
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pendubot import DATA_ROOT
-from pendubot.cosim.master import bound_problem
+from pendubot.cosim.values import bound_problem
 from pendubot.cosim.schema import is_kind
 from pendubot.sweep.spec import row_value, target_info
 

@@ -95,28 +95,8 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
         note = f" ({sweep.duplicates} identical runs listed once)" if sweep.duplicates else ""
         log(f"{sweep.path.name}: {len(specs)} runs{note}; {skipped} already finished, {len(todo)} to run now "
             f"-> {out}")
-        writer = PartWriter(out / "parts")
         bar = SweepProgress(sweep.path.stem, len(specs), already=skipped, enabled=progress)
-        interrupted = False
-        try:
-            if todo:
-                with executor:
-                    log(f"running on {executor.describe()}")
-                    for row in executor.run(todo, fn):
-                        series = row.pop("_timeseries", None)
-                        if series is not None:
-                            write_timeseries(out, row["run_id"], series)
-                        writer.add(row)
-                        bar.update(row)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            writer.flush()
-            bar.close()
-        if interrupted:
-            log(f"interrupted: {skipped + writer.written} of {len(specs)} runs are recorded in {out}/parts; "
-                "run the same command with --resume to finish the others")
-            raise KeyboardInterrupt
+        _execute(executor, todo, fn, out, bar, log, skipped)
         table = consolidate(out, sweep, specs)
         summary = summarize(table, sweep)
         files = [out / "results.parquet"] + write_summary(out, summary)
@@ -132,6 +112,32 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
     result = SweepResult(sweep, out, table, len(specs), len(todo), skipped, summary, files,
                          time.perf_counter() - t_start)
     return result
+
+
+def _execute(executor, todo, fn, out, bar, log, recorded_before):
+    """Run todo on the executor, writing each row (and its time series) to out/parts as it comes. On Ctrl-C the
+    rows so far are kept and KeyboardInterrupt is raised again."""
+    writer = PartWriter(out / "parts")
+    interrupted = False
+    try:
+        if todo:
+            with executor:
+                log(f"running on {executor.describe()}")
+                for row in executor.run(todo, fn):
+                    series = row.pop("_timeseries", None)
+                    if series is not None:
+                        write_timeseries(out, row["run_id"], series)
+                    writer.add(row)
+                    bar.update(row)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        writer.flush()
+        bar.close()
+    if interrupted:
+        log(f"interrupted: {recorded_before + writer.written} of {bar.total} runs are recorded in {out}/parts; "
+            "run the same command with --resume to finish the others")
+        raise KeyboardInterrupt
 
 
 def _write_manifest(out, sweep, specs):

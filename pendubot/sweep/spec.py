@@ -97,24 +97,7 @@ def load_sweep(path):
     schema.check(file, schema.SWEEP)
     data = file.data
     sweep = Sweep(file=file, title=data.get("title", file.path.stem), bases=[])
-    base = data["base"]
-    for i, text_b in enumerate([base] if isinstance(base, str) else base):
-        key = ("base",) if isinstance(base, str) else ("base", i)
-        resolved = (file.path.parent / text_b).resolve()
-        if not resolved.is_file():
-            raise file.error(key, f"base scenario {text_b!r} not found (looked for {resolved}); give a path "
-                                  "relative to the sweep file")
-        try:
-            scenario = load_scenario(resolved)
-        except ScenarioError as exc:
-            raise file.error(key, f"base scenario {text_b!r} has a mistake: {exc}") from None
-        if Path(text_b).stem in sweep.scenarios:
-            raise file.error(key, f"base lists two scenarios with the file name {Path(text_b).stem!r}; rename one")
-        sweep.bases.append((text_b, resolved))
-        sweep.scenarios[Path(text_b).stem] = scenario
-    if not sweep.bases:
-        raise file.error(("base",), "base = [] lists no scenario; give a scenario file or a list of them")
-
+    _load_bases(sweep, data["base"])
     sweep.seed = data.get("seed", 0)
     sweep.timeout_s = float(data.get("timeout_s", DEFAULT_TIMEOUT_S))
     sweep.timeseries = data.get("timeseries", False)
@@ -139,24 +122,47 @@ def load_sweep(path):
                 raise file.error(("axes", a.name), f"axis {a.name}: combine = \"one_at_a_time\" needs default = (the "
                                                    "value held while another axis varies)")
 
-    mc = data.get("monte_carlo")
-    if mc is not None:
-        sweep.mc_runs = mc["runs"]
-        seeds = mc.get("seeds", [])
-        for i, target in enumerate([seeds] if isinstance(seeds, str) else seeds):
-            key = ("monte_carlo", "seeds") + (() if isinstance(seeds, str) else (i,))
-            sweep.seed_targets.append(_check_target_syntax(sweep, target, key))
-        sweep.common_random_numbers = mc.get("common_random_numbers", True)
-        for target, spec in mc.get("parameters", {}).items():
-            sweep.distributions.append(_parse_distribution(sweep, target, spec))
-        if not sweep.seed_targets and not sweep.distributions:
-            raise file.error(("monte_carlo",), "[monte_carlo] needs seeds = [...] or [monte_carlo.parameters]: "
-                                               "otherwise every draw is the same run")
-
+    if "monte_carlo" in data:
+        _load_monte_carlo(sweep, data["monte_carlo"])
     sweep.report = data.get("report", {})
     _check_report(sweep)
     _check_targets(sweep)
     return sweep
+
+
+def _load_bases(sweep, base):
+    """The base scenarios, loaded (a mistake in one names it)."""
+    file = sweep.file
+    for i, text_b in enumerate([base] if isinstance(base, str) else base):
+        key = ("base",) if isinstance(base, str) else ("base", i)
+        resolved = (file.path.parent / text_b).resolve()
+        if not resolved.is_file():
+            raise file.error(key, f"base scenario {text_b!r} not found (looked for {resolved}); give a path "
+                                  "relative to the sweep file")
+        try:
+            scenario = load_scenario(resolved)
+        except ScenarioError as exc:
+            raise file.error(key, f"base scenario {text_b!r} has a mistake: {exc}") from None
+        if Path(text_b).stem in sweep.scenarios:
+            raise file.error(key, f"base lists two scenarios with the file name {Path(text_b).stem!r}; rename one")
+        sweep.bases.append((text_b, resolved))
+        sweep.scenarios[Path(text_b).stem] = scenario
+    if not sweep.bases:
+        raise file.error(("base",), "base = [] lists no scenario; give a scenario file or a list of them")
+
+
+def _load_monte_carlo(sweep, mc):
+    sweep.mc_runs = mc["runs"]
+    seeds = mc.get("seeds", [])
+    for i, target in enumerate([seeds] if isinstance(seeds, str) else seeds):
+        key = ("monte_carlo", "seeds") + (() if isinstance(seeds, str) else (i,))
+        sweep.seed_targets.append(_check_target_syntax(sweep, target, key))
+    sweep.common_random_numbers = mc.get("common_random_numbers", True)
+    for target, spec in mc.get("parameters", {}).items():
+        sweep.distributions.append(_parse_distribution(sweep, target, spec))
+    if not sweep.seed_targets and not sweep.distributions:
+        raise sweep.error(("monte_carlo",), "[monte_carlo] needs seeds = [...] or [monte_carlo.parameters]: "
+                                            "otherwise every draw is the same run")
 
 
 def _parse_axis(sweep, name, spec):

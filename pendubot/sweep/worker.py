@@ -55,13 +55,14 @@ def build_scenario(spec):
     return scenario.with_designed(designed)
 
 
-def run_spec(spec):
-    """Run one RunSpec and return its row (a dict). Never raises, except KeyboardInterrupt."""
+def run_spec(spec, observers=()):
+    """Run one RunSpec and return its row (a dict). Never raises, except KeyboardInterrupt. observers: more master
+    observers of the run (on_start, on_step, on_end)."""
     with _RUN_LOCK:
-        return _run_spec(spec)
+        return _run_spec(spec, observers)
 
 
-def _run_spec(spec):
+def _run_spec(spec, observers):
     t0, cpu0 = time.perf_counter(), time.process_time()
     row = spec.inputs()
     warnings = []
@@ -70,7 +71,7 @@ def _run_spec(spec):
         scenario = build_scenario(spec)
         with _warnings.catch_warnings():   # numpy on a run that failed at its first step: empty means
             _warnings.filterwarnings("ignore", category=RuntimeWarning)   # and overflow in a diverged run's metrics
-            result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s)
+            result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s, observers=observers)
         failure, error, metrics, steps = result.failure, result.error, result.metrics, len(result.time)
         if spec.timeseries:
             series = {"time": result.time, **result.signals}

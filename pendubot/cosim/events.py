@@ -1,0 +1,29 @@
+"""Timed events of a scenario ([[events]]) as a master manipulator."""
+
+
+class TimedEvents:
+    """Manipulator for [[events]]: set a parameter/input at at_s (value), or offset a connected input (add)
+    from at_s until until_s (default: one step)."""
+
+    def __init__(self, scenario, master_instances):
+        self.events = scenario.events
+        self.step_s = scenario.step_s
+        for ev in self.events:
+            inst = master_instances[ev.variable[0]]
+            inst.variable(ev.variable[1], scenario, ev.key + ("variable",))
+
+    def _active(self, ev, t):
+        until = ev.until_s if ev.until_s is not None else ev.at_s + self.step_s
+        return ev.at_s - 1e-9 <= t < until - 1e-9
+
+    def before_exchange(self, master):
+        for ev in self.events:
+            if ev.value is not None and abs(master.time - ev.at_s) < 0.5 * self.step_s:
+                inst = master.instances[ev.variable[0]]
+                master.set_value(inst, inst.variables[ev.variable[1]], ev.value)
+
+    def transform(self, master, inst, var, value):
+        for ev in self.events:
+            if ev.add is not None and ev.variable == (inst.name, var.name) and self._active(ev, master.time):
+                value += ev.add
+        return value
