@@ -1,7 +1,7 @@
-"""Cross-check artifacts: fmpy's vendor-repo validation passes, and fmpy's simulation of each FMU with its
-_in.csv equals the _ref.csv (computed from the plain modules, not the FMUs) to 1e-12."""
+"""Cross-check artifacts: fmpy's simulation of each FMU with its _in.csv equals the _ref.csv (computed from the
+plain modules, not the FMUs) to 1e-12, and fmpy's vendor-repo validation passes. (How each FMU behaves against
+its plain module over more inputs and parameters: tests/test_fmu_components.py.)"""
 import numpy as np
-import pytest
 import fmpy
 from fmpy import simulate_fmu
 from fmpy.cross_check import validate_result
@@ -11,13 +11,6 @@ from fmpy.util import read_ref_opt_file
 from pendubot.build import crosscheck
 
 MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "LqrGain")
-
-
-@pytest.fixture(scope="module")
-def repo(built_fmus, tmp_path_factory):
-    root = tmp_path_factory.mktemp("crosscheck")
-    crosscheck.write_artifacts(root, {m: built_fmus[m] for m in MODELS})
-    return root
 
 
 def simulate_and_record(repo, model):
@@ -36,11 +29,6 @@ def simulate_and_record(repo, model):
     assert validate_result(result, ref, opts["StartTime"], opts["StopTime"]) is None
     crosscheck.write_results(repo, model, result["time"], {n: result[n] for n in ref.dtype.names[1:]},
                              "FMPy", fmpy.__version__, passed=True)
-
-
-@pytest.mark.parametrize("model", MODELS)
-def test_fmpy_matches_reference_from_plain_modules(repo, model):
-    simulate_and_record(repo, model)
 
 
 def test_vendor_repo_validates(built_fmus, tmp_path):

@@ -18,6 +18,7 @@ import scipy.linalg
 from pendubot.design import lqg as design
 from pendubot.model import paper
 from controller_src import pendubot_lqr
+from significant_digits import assert_sig_digits
 
 PAPER_K = np.array([[-59.8531, -38.7811, -59.8290, -37.1507]])          # paper, Section III
 PAPER_L = np.array([[5.5353, -0.2079], [15.536, -0.7785], [-2.0792, 3.3808], [-10.7535, 5.9312]])  # paper, III
@@ -28,16 +29,6 @@ RN_FOR_L = np.diag([0.001, 0.01])
 RN_PRINTED = np.diag([0.001, 0.001])
 C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def assert_sig_digits(computed, printed, digits=4, what=""):
-    """Error at most half a unit in the `digits`-th significant digit of each printed entry."""
-    computed, printed = np.asarray(computed, float), np.asarray(printed, float)
-    assert computed.shape == printed.shape
-    for idx in np.ndindex(printed.shape):
-        p, c = printed[idx], computed[idx]
-        half_unit = 0.5 * 10.0 ** (math.floor(math.log10(abs(p))) - (digits - 1))
-        assert abs(c - p) <= half_unit, f"{what}{idx}: computed {c!r} vs paper {p!r} (> {half_unit:.3g} apart)"
 
 
 @pytest.fixture(scope="module")

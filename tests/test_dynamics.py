@@ -15,6 +15,7 @@ from scipy.integrate import solve_ivp
 from plant_src import pendubot_dynamics as dyn
 from pendubot.design import lqg as design
 from pendubot.model import paper
+from significant_digits import assert_sig_digits
 
 # Own transcription of the paper, Section II.B (eq. (3) A and B, eq. (5), and O printed below eq. (6)).
 PAPER_A = np.array([[0, 1, 0, 0], [7.8312, 0, -0.2631, 0], [0, 0, 0, 1], [-5.8583, 0, 2.8783, 0]])
@@ -26,26 +27,6 @@ PAPER_O = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, 1],
                     [0, 7.8312, 0, -0.2631], [0, -5.8583, 0, 2.8783]])
 # Table 2 of the paper (docs/design.md)
 TABLE2 = dict(m1=0.1, m2=0.08, l1=0.3, l2=0.4, lc1=0.17, lc2=0.21, I1=0.04, I2=0.06)
-
-
-def assert_sig_digits(computed, printed, digits=4, zero_atol=1e-9, what=""):
-    """Each nonzero printed entry agrees with `computed` to `digits` significant digits, i.e. the error is at most
-    half a unit in the `digits`-th significant digit of the printed value; printed zeros must be |computed| <= zero_atol.
-
-    (A plain rtol of 5e-5 is stricter than "4 significant digits" for entries whose leading digit is small,
-    e.g. the paper's -0.2631 vs the exact -0.263132: relative error 1.2e-4, but well within half a unit of 1e-4.)
-    """
-    computed, printed = np.asarray(computed, float), np.asarray(printed, float)
-    assert computed.shape == printed.shape, f"{what}: shape {computed.shape} != {printed.shape}"
-    for idx in np.ndindex(printed.shape):
-        p, c = printed[idx], computed[idx]
-        if p == 0.0:
-            assert abs(c) <= zero_atol, f"{what}{idx}: paper prints 0, computed {c!r}"
-        else:
-            half_unit = 0.5 * 10.0 ** (math.floor(math.log10(abs(p))) - (digits - 1))
-            assert abs(c - p) <= half_unit, (
-                f"{what}{idx}: computed {c!r} vs paper {p!r} differ by {abs(c - p):.3g} > {half_unit:.3g} "
-                f"(not {digits} significant digits)")
 
 
 def paper_params(**kw):

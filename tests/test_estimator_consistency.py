@@ -33,6 +33,7 @@ from controller_src import pendubot_kalman_defaults as kd
 from pendubot.design import lqg as design
 from pendubot.model import paper
 from pendubot.fmi.harness import FmuHarness
+from pendubot.model.states import PAPER_ORDER
 
 QN = 1e-6 * np.eye(4)
 RN = np.diag([1e-3, 1e-3])
@@ -49,7 +50,7 @@ PAPER = design.paper_design()
 # the simulated plant is the FMU's default model (generated from the design once and committed): recomputed here,
 # another scipy would move its last bits, and the FMU's outputs are compared bit for bit with the plain module's
 AD, BD, K = np.array(kd.AD), np.array(kd.BD), PAPER["K"]
-STATE = ("q1", "qd1", "q2", "qd2")
+STATE = PAPER_ORDER
 VARIANCES = tuple(f"var_{name}" for name in STATE)
 Q_OP = (math.pi / 2, 0.0)  # the estimator's default operating point (q1_op, q2_op)
 

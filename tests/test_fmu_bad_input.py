@@ -14,6 +14,7 @@ import textwrap
 import pytest
 
 from pendubot.build.fmus import FMU_SOURCES
+from pendubot.model.states import PAPER_ORDER, PLANT_ORDER
 
 MODELS = tuple(source.model for source in FMU_SOURCES)
 STEP_S = 0.01
@@ -23,12 +24,12 @@ INPUTS = {
     "PendubotPlant": ("tau",),
     "NoiseSource": ("u1", "u2", "u3", "u4"),
     "KalmanEstimator": ("y1", "y2", "u"),
-    "LqrGain": ("q1", "q2", "qd1", "qd2"),
+    "LqrGain": PLANT_ORDER,
 }
 OUTPUTS = {
     "PendubotPlant": ("q1", "q2", "qd1", "qd2", "energy"),
     "NoiseSource": ("y1", "y2", "y3", "y4"),
-    "KalmanEstimator": ("q1", "qd1", "q2", "qd2"),
+    "KalmanEstimator": PAPER_ORDER,
     "LqrGain": ("tau",),
 }
 GOOD_INPUTS = {

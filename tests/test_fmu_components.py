@@ -9,7 +9,6 @@ the interface (units, dependencies, default experiment).
 import math
 import xml.etree.ElementTree as ET
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +24,7 @@ from pendubot import FMU_DIR
 from pendubot.build.fmus import FMU_SOURCES
 from pendubot.fmi.harness import FmuHarness
 from plant_src import pendubot_dynamics as dyn
+from pendubot.model.states import PAPER_ORDER, PLANT_ORDER
 
 MODELS = tuple(source.model for source in FMU_SOURCES)
 STEP_S = 0.01
@@ -47,8 +47,8 @@ RATES = {
 DEPENDENCIES = {
     "PendubotPlant": {name: [] for name in ("q1", "q2", "qd1", "qd2", "energy")},
     "NoiseSource": {f"y{i}": [f"u{i}"] for i in range(1, 5)},
-    "KalmanEstimator": {**{name: ["y1", "y2"] for name in ("q1", "qd1", "q2", "qd2")},
-                        **{f"var_{name}": [] for name in ("q1", "qd1", "q2", "qd2")}},  # P is independent of y
+    "KalmanEstimator": {**{name: ["y1", "y2"] for name in PAPER_ORDER},
+                        **{f"var_{name}": [] for name in PAPER_ORDER}},  # P is independent of y
     "LqrGain": {"tau": ["q1", "q2", "qd1", "qd2"]},
 }
 
@@ -163,13 +163,13 @@ def test_plant_matches_dynamics_integrate(open_fmu, substeps):
     p = dyn.PendubotParameters(**PLANT_PARAMETERS)
     s = tuple(PLANT_START[n] for n in ("q1_0", "q2_0", "qd1_0", "qd2_0"))
     for k in range(100):
-        assert tuple(fmu.get("q1", "q2", "qd1", "qd2")) == s, k   # bit-identical: same module, same operations
+        assert tuple(fmu.get(*PLANT_ORDER)) == s, k   # bit-identical: same module, same operations
         assert fmu.get("energy") == dyn.total_energy(p, s)
         tau = scripted_torque(k)
         fmu.set(tau=tau)
         assert fmu.step(STEP_S), fmu.errors()
         s = dyn.integrate(p, s, max(-0.5, min(0.5, tau)), STEP_S, substeps)
-    assert tuple(fmu.get("q1", "q2", "qd1", "qd2")) == s
+    assert tuple(fmu.get(*PLANT_ORDER)) == s
     assert fmu.errors() == []
 
 
@@ -234,7 +234,7 @@ def test_noise_sample_statistics(open_fmu):
     assert abs(np.mean(samples)) < 4 * 0.1 / math.sqrt(400)
 
 
-KALMAN_OUTPUTS = ("q1", "qd1", "q2", "qd2")
+KALMAN_OUTPUTS = PAPER_ORDER
 KALMAN_START = dict(q1_0=math.pi / 2 + 0.02, qd1_0=0.1, q2_0=-0.01, qd2_0=-0.05)
 
 
@@ -310,7 +310,7 @@ def test_kalman_time_varying_from_steady_covariance_equals_steady_mode(open_fmu)
     assert np.abs(runs[0] - runs[1]).max() < 1e-9
 
 
-LQR_INPUTS = ("q1", "q2", "qd1", "qd2")
+LQR_INPUTS = PLANT_ORDER
 
 
 @pytest.mark.parametrize("parameters", [
@@ -353,7 +353,7 @@ INSTANCE_PARAMETERS = {  # two instances per model, with different parameters or
     "KalmanEstimator": (dict(gain_mode=0), dict(gain_mode=1, q1_0=math.pi / 2 + 0.05)),
     "LqrGain": (dict(), dict(K1=-30.0)),
 }
-WATCH = {"PendubotPlant": ("q1", "q2", "qd1", "qd2"), "NoiseSource": ("y1", "y2", "y3", "y4"),
+WATCH = {"PendubotPlant": PLANT_ORDER, "NoiseSource": ("y1", "y2", "y3", "y4"),
          "KalmanEstimator": KALMAN_OUTPUTS, "LqrGain": ("tau",)}
 
 

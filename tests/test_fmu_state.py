@@ -12,6 +12,7 @@ from fmpy.fmi1 import FMICallException
 
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as kd
+from pendubot.model.states import PAPER_ORDER
 
 STEP_S = 0.01
 STEPS = 60
@@ -40,11 +41,11 @@ CASES = {  # id -> (model, parameters, scripted inputs, outputs)
     "plant": ("PendubotPlant", dict(q1_0=math.pi / 2 + 0.2, qd2_0=0.3), plant_inputs, ("q1", "q2", "qd1", "qd2", "energy")),
     "noise": ("NoiseSource", dict(seed=99, variance1=1e-2, variance2=1.0, variance3=0.0, variance4=1e-4),
               noise_inputs, ("y1", "y2", "y3", "y4")),
-    "kalman_steady_filter": ("KalmanEstimator", dict(gain_mode=0, form=0), kalman_inputs, ("q1", "qd1", "q2", "qd2")),
+    "kalman_steady_filter": ("KalmanEstimator", dict(gain_mode=0, form=0), kalman_inputs, PAPER_ORDER),
     "kalman_time_varying_filter": ("KalmanEstimator", dict(gain_mode=1, form=0, **P0_WIDE), kalman_inputs,
-                                   ("q1", "qd1", "q2", "qd2")),
+                                   PAPER_ORDER),
     "kalman_time_varying_predictor": ("KalmanEstimator", dict(gain_mode=1, form=1, **P0_WIDE), kalman_inputs,
-                                      ("q1", "qd1", "q2", "qd2")),
+                                      PAPER_ORDER),
     "lqr": ("LqrGain", dict(K2=-40.0), lqr_inputs, ("tau",)),
 }
 

@@ -150,7 +150,7 @@ def _scenario_copy(tmp_path, name, edit):
      r"components\.lqr\.values\.tau: tau is continuous output; an SSP parameter binding .* sets parameters and "
      r"inputs only"),
     (lambda t: t.replace("seed = 1,", "seed = 1.5,"),
-     r"components\.noise\.values\.seed = 1\.5: seed is Integer, the value must be an integer"),
+     r"components\.noise\.values\.seed = 1\.5: seed is Integer: give an integer, not 1\.5"),
     (lambda t: t + '\n[[events]]\nat_s = 1.0\nvariable = "lqr.K1"\nvalue = -50.0\n',
      r"SSP 1\.0 has no timed events"),
 ])

@@ -21,6 +21,7 @@ from controller_src import pendubot_lqr as lqr
 from controller_src import pendubot_noise as noise
 from plant_src import pendubot_dynamics as dyn
 from pendubot import __version__
+from pendubot.model.states import PAPER_ORDER, UPRIGHT
 
 START_S, STOP_S, STEP_S, REL_TOL = 0.0, 4.0, 0.01, 1e-6
 TIME = np.arange(int(round((STOP_S - START_S) / STEP_S)) + 1) * STEP_S + START_S
@@ -65,13 +66,13 @@ def reference(model):
         return out
     if model == "KalmanEstimator":
         f = kf.DiscreteKalmanFilter(kd.AD, kd.BD, kd.QN, kd.RN, [0.0] * 4, kd.P0, M=kd.M)
-        out = {name: np.empty(n) for name in ("q1", "qd1", "q2", "qd2")}
+        out = {name: np.empty(n) for name in PAPER_ORDER}
         for k in range(n):
             uk = k - 1 if k else 0
             y = [u["y1"][uk] - math.pi / 2, u["y2"][uk]]
             x = f.estimate(y, "filter")
-            for name, value, offset in zip(("q1", "qd1", "q2", "qd2"), x, (math.pi / 2, 0, 0, 0)):
-                out[name][k] = value + offset
+            for name, value in zip(PAPER_ORDER, x):
+                out[name][k] = value + UPRIGHT[name]
             if k < n - 1:
                 f.step([u["y1"][k] - math.pi / 2, u["y2"][k]], float(u["u"][k]))
         return out

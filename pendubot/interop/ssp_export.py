@@ -26,6 +26,7 @@ from lxml import etree
 from pendubot.atomic import replacing
 from pendubot.cosim.scenario import Scenario, load_scenario
 from pendubot.cosim.toml_file import key_name
+from pendubot.cosim.values import value_problem
 from pendubot.interop.ssp_format import (CONNECTOR_KINDS, CONNECTOR_TYPES, FMU_TYPE, NSMAP, OSP_ANNOTATION,
                                          PARAMETER_SET_TYPE, PB_ANNOTATION,
                                          PB_NS, SETTABLE, SSD_NAME, qname,
@@ -148,19 +149,12 @@ def _check_values(scenario, comp_name, comp, md, connected):
 
 
 def _typed(scenario, key, var, value):
-    """The value as the FMU variable's type, or ScenarioError."""
-    kind = var.type
-    ok = {"Real": isinstance(value, (int, float)) and not isinstance(value, bool),
-          "Integer": isinstance(value, int) and not isinstance(value, bool) or (
-              isinstance(value, float) and value.is_integer()),
-          "Enumeration": False,
-          "Boolean": isinstance(value, bool),
-          "String": isinstance(value, str)}.get(kind, False)
-    if not ok:
-        what = "Enumeration variables cannot be bound for libcosim" if kind == "Enumeration" else (
-            f"{var.name} is {kind}, the value must be {'an integer' if kind == 'Integer' else 'a ' + kind.lower()}")
-        raise scenario.error(key, f"{key_name(key)} = {value!r}: {what}")
-    return {"Real": float, "Integer": int, "Boolean": bool, "String": str}[kind](value)
+    """The value as the FMU variable's type (the runner's checks: pendubot.cosim.values), or ScenarioError."""
+    problem = ("Enumeration variables cannot be bound for libcosim" if var.type == "Enumeration"
+               else value_problem(var, value))
+    if problem:
+        raise scenario.error(key, f"{key_name(key)} = {value!r}: {problem}")
+    return {"Real": float, "Integer": int, "Boolean": bool, "String": str}[var.type](value)
 
 
 def _resource_names(scenario):

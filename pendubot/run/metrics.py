@@ -24,7 +24,7 @@ def compute_metrics(scenario, time, signals):
     h = scenario.step_s
     if "plant" in m:
         p = m["plant"]
-        dev = {s: signals[f"{p}.{s}"] - UPRIGHT[s] for s in ("q1", "q2", "qd1", "qd2")}
+        dev = {s: signals[f"{p}.{s}"] - UPRIGHT[s] for s in PLANT_ORDER}
         for s, v in dev.items():
             out[f"rms_{s}"] = float(np.sqrt(np.mean(v ** 2)))
             out[f"max_abs_{s}"] = float(np.max(np.abs(v)))
