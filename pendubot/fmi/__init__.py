@@ -1,1 +1,2 @@
-"""Loading and driving FMUs through fmpy: logger callbacks, value conversion, the test harness."""
+"""Loading and driving FMUs through fmpy: one instance's lifecycle and status (instance), logger callbacks (logger),
+value conversion (values), the FMU test harness (harness)."""

@@ -1,4 +1,4 @@
-"""Run a scenario: apply its design block, run the master, record, write CSV + metrics JSON (+ plots).
+"""Run a scenario: resolve its design block, run the master with the recorder, write CSV + metrics JSON (+ plots).
 
     result = run_scenario("scenarios/lqg.toml", out_dir="results/lqg", plot=True)
     result.metrics["total_variation_u"], result.status, result.signals["plant.q1"]
