@@ -31,7 +31,7 @@ class TomlFile:
         path = Path(path)
         if not path.is_file():
             raise error_class(f"file {path} not found; {hint}")
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")   # TOML files are UTF-8, whatever the locale
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
