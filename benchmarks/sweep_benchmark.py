@@ -36,11 +36,11 @@ import numpy as np
 
 from pendubot import ROOT
 from pendubot import sweep as sw
-from pendubot.sweep import worker as sweep_worker
+from pendubot.cosim.scenario import load_scenario
 from pendubot.design.block import designed_values
 from pendubot.run.metrics import compute_metrics
 from pendubot.run.runner import run_scenario
-from pendubot.cosim.scenario import load_scenario
+from pendubot.sweep import worker as sweep_worker
 
 LQG = ROOT / "scenarios" / "lqg.toml"
 

@@ -7,7 +7,6 @@ Reference values:
 - Riccati equations: textbook continuous ARE A'P + PA - PBR^-1B'P + Q = 0 (paper eq. (10)) and the discrete filter
   DARE P = A P A' - A P C'(C P C' + Rn)^-1 C P A' + Qn, evaluated here with numpy.
 """
-import math
 from pathlib import Path
 
 import control

@@ -31,8 +31,8 @@ from scipy.stats import chi2
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as kd
 from pendubot.design import lqg as design
-from pendubot.model import paper
 from pendubot.fmi.harness import FmuHarness
+from pendubot.model import paper
 from pendubot.model.states import PAPER_ORDER
 
 QN = 1e-6 * np.eye(4)

@@ -23,9 +23,9 @@ import tomllib
 import pytest
 
 from pendubot import ROOT
+from pendubot.cosim.scenario import load_scenario
 from pendubot.design.block import designed_values
 from pendubot.run.runner import run_scenario
-from pendubot.cosim.scenario import load_scenario
 
 LQG = ROOT / "scenarios" / "lqg.toml"
 TRIES = 20

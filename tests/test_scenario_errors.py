@@ -8,8 +8,8 @@ from pythonfmu import FmuBuilder  # at import time: a loaded FMU's bundled pytho
 
 from pendubot import FMU_DIR
 from pendubot.cosim.master import Master
-from pendubot.run.runner import run_scenario
 from pendubot.cosim.scenario import ScenarioError, load_scenario
+from pendubot.run.runner import run_scenario
 
 BASE = f"""
 connections = [CONNECTIONS]

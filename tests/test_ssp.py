@@ -20,12 +20,12 @@ import pytest
 from fmpy.ssp.ssd import read_ssd
 from lxml import etree
 
-from pendubot.design.block import designed_values
-from pendubot.run.runner import run_scenario
 from pendubot.cosim.scenario import ScenarioError, load_scenario
+from pendubot.design.block import designed_values
 from pendubot.interop.ssp_export import export_ssp
 from pendubot.interop.ssp_format import NSMAP, PB_ANNOTATION, validate_ssp
 from pendubot.interop.ssp_import import import_ssp
+from pendubot.run.runner import run_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ("lqr_nominal", "lqr_noisy", "lqg", "lqg_torque_disturbance")

@@ -15,8 +15,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from pendubot import ROOT
-from pendubot.run import runner
 from pendubot import sweep as sw
+from pendubot.run import runner
 
 SCENARIOS = ROOT / "scenarios"
 DETERMINISTIC = lambda table: table.drop_columns([c for c in sw.NONDETERMINISTIC_COLUMNS if c in table.column_names])

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.atomic import replacing
-from pendubot.provenance import provenance
 from pendubot.cosim.events import TimedEvents
 from pendubot.cosim.master import Master, SimulationError
 from pendubot.cosim.scenario import Scenario, load_scenario
+from pendubot.provenance import provenance
 from pendubot.run.metrics import compute_metrics, metric_variables
 
 

@@ -61,13 +61,13 @@ worker died (error_kind "crash"), which it tries again.
 Execution: the submitting process checks everything and computes each distinct design once (python-control);
 workers (a local process pool, or Dask distributed) only load the scenario, set the values and run the master.
 """
-from pendubot.sweep.spec import Sweep, SweepError, load_sweep
-from pendubot.sweep.expand import RunSpec, expand
-from pendubot.sweep.worker import build_scenario, run_spec
-from pendubot.sweep.executors import DaskExecutor, InlineExecutor, LocalPoolExecutor, make_executor
-from pendubot.sweep.store import NONDETERMINISTIC_COLUMNS, read_rows
-from pendubot.sweep.run import SweepResult, check_runs, run_sweep
 from pendubot.sweep.cli import main
+from pendubot.sweep.executors import DaskExecutor, InlineExecutor, LocalPoolExecutor, make_executor
+from pendubot.sweep.expand import RunSpec, expand
+from pendubot.sweep.run import SweepResult, check_runs, run_sweep
+from pendubot.sweep.spec import Sweep, SweepError, load_sweep
+from pendubot.sweep.store import NONDETERMINISTIC_COLUMNS, read_rows
+from pendubot.sweep.worker import build_scenario, run_spec
 
 __all__ = ["Sweep", "SweepError", "load_sweep", "RunSpec", "expand", "build_scenario", "run_spec", "DaskExecutor",
            "InlineExecutor", "LocalPoolExecutor", "make_executor", "NONDETERMINISTIC_COLUMNS", "read_rows",

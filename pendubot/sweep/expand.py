@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pendubot import DATA_ROOT
-from pendubot.cosim.values import bound_problem
 from pendubot.cosim.schema import is_kind
+from pendubot.cosim.values import bound_problem
 from pendubot.sweep.spec import row_value, target_info
 
 SEED_MODULUS = 2 ** 31 - 1   # FMI Integer is 32-bit signed

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pendubot.atomic import replacing
-from pendubot.provenance import provenance
 from pendubot.cosim.scenario import ScenarioError
+from pendubot.provenance import provenance
 from pendubot.run.runner import Failure
 from pendubot.sweep.executors import make_executor
 from pendubot.sweep.expand import expand

@@ -9,10 +9,9 @@ import warnings as _warnings
 from dataclasses import replace
 
 from pendubot.cosim.scenario import ScenarioError, scenario_from_file
+from pendubot.cosim.toml_file import TomlFile
 from pendubot.run.runner import Failure, run_scenario
 from pendubot.sweep.expand import resolve_base
-from pendubot.cosim.toml_file import TomlFile
-
 
 _CACHE = {"scenarios": {}, "designs": {}}
 _RUN_LOCK = threading.Lock()   # one run at a time per process (FMUs share the process's Python interpreter)
