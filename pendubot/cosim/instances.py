@@ -1,6 +1,6 @@
 """The FMUs of a scenario as the master loads them: FmuInstance (pendubot.fmi.instance) with loading mistakes as
 ScenarioErrors, variables looked up with a "did you mean", the ModelStructure dependencies, and one extraction per
-FMU file and process."""
+FMU file and process (and one read of its model description)."""
 import atexit
 import difflib
 import shutil
@@ -18,7 +18,7 @@ class Instance(FmuInstance):
 
     def __init__(self, name, path):
         try:
-            description = read_model_description(str(path))
+            description = described(path)
         except Exception as exc:
             raise ScenarioError(f"component {name}: {path} is not a valid FMU ({exc})") from None
         if description.coSimulation is None:
@@ -65,14 +65,27 @@ class Instance(FmuInstance):
             pass
 
 
-_EXTRACTED = {}  # (FMU path, size, mtime) -> folder, one per FMU file and process
+_EXTRACTED = {}     # file key -> folder, one per FMU file and process
+_DESCRIPTIONS = {}  # file key -> fmpy ModelDescription (read, never changed)
+
+
+def _file_key(path):
+    stat = path.stat()
+    return (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+
+
+def described(path):
+    """The FMU's model description, read once per FMU file and process (a sweep worker runs many runs)."""
+    key = _file_key(path)
+    if key not in _DESCRIPTIONS:
+        _DESCRIPTIONS[key] = read_model_description(str(path))
+    return _DESCRIPTIONS[key]
 
 
 def extracted(path):
     """The folder an FMU is extracted to, once per process: runs after the first reuse it (no unzip, and no new
     resources folder on sys.path for pythonfmu FMUs, whose Python modules stay loaded anyway). Removed at exit."""
-    stat = path.stat()
-    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    key = _file_key(path)
     if key not in _EXTRACTED:
         folder = tempfile.mkdtemp(prefix=f"pendubot_{path.stem}_")
         _EXTRACTED[key] = extract(str(path), unzipdir=folder)

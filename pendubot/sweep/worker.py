@@ -10,6 +10,7 @@ from dataclasses import replace
 
 from pendubot.cosim.scenario import ScenarioError, scenario_from_file
 from pendubot.cosim.toml_file import TomlFile
+from pendubot.run.metrics import metric_variables
 from pendubot.run.runner import Failure, run_scenario
 from pendubot.sweep.expand import resolve_base
 
@@ -68,6 +69,8 @@ def _run_spec(spec, observers):
     failure, error, metrics, steps, series = Failure.EXCEPTION, "", {}, 0, None
     try:
         scenario = build_scenario(spec)
+        if not spec.timeseries and not scenario.record:   # the metrics need these only: read no other output
+            scenario = replace(scenario, record=metric_variables(scenario))
         with _warnings.catch_warnings():   # numpy on a run that failed at its first step: empty means
             _warnings.filterwarnings("ignore", category=RuntimeWarning)   # and overflow in a diverged run's metrics
             result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s, observers=observers)
