@@ -6,7 +6,6 @@
 import numpy as np
 
 from pendubot.cosim.scenario import ScenarioError
-from pendubot.design import lqg
 from plant_src.pendubot_dynamics import PendubotParameters
 
 
@@ -30,6 +29,7 @@ def designed_values(scenario):
 
 
 def _designed_values(scenario, d):
+    from pendubot.design import lqg   # python-control: imported only for a scenario that has a [design] block
     params = PendubotParameters.paper(**d.get("plant", {}))
     A, B = lqg.linear_model(params)
     ts = float(d.get("Ts_s", scenario.step_s))

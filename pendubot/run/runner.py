@@ -18,6 +18,7 @@ from pendubot.atomic import replacing
 from pendubot.cosim.events import TimedEvents
 from pendubot.cosim.master import Master, SimulationError
 from pendubot.cosim.scenario import Scenario, load_scenario
+from pendubot.design.block import designed_values
 from pendubot.provenance import provenance
 from pendubot.run.metrics import compute_metrics, metric_variables
 
@@ -179,7 +180,6 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, overrides)
     if scenario.designed is None:
-        from pendubot.design.block import designed_values   # python-control: only for a scenario not yet designed
         scenario = scenario.with_designed(designed_values(scenario))
     record = scenario.record and scenario.record + [v for v in metric_variables(scenario) if v not in scenario.record]
     scenario = replace(scenario, mode=mode or scenario.mode, record=record)
