@@ -53,24 +53,29 @@ class RunResult:
 
 
 class Recorder:
-    """Observer that keeps every recorded variable at every communication point."""
+    """Observer that keeps every recorded variable at every communication point, in one float64 array allocated at
+    the start (8 bytes per value and point: a 400 s run at 0.01 s with 30 variables needs 10 MB)."""
 
     def __init__(self):
-        self.time, self.rows, self.names = [], [], []
+        self.names, self.count = [], 0
+        self.time, self.data = np.empty(0), np.empty((0, 0))
 
     def on_start(self, master):
         self.names = [f"{inst.name}.{var.name}" for inst, var in master.record]
+        points = master.scenario.steps + 1
+        self.time, self.data, self.count = np.empty(points), np.empty((points, len(self.names))), 0
 
     def on_step(self, master, k, t):
-        self.time.append(t)
-        self.rows.append([master.value(inst, var) for inst, var in master.record])
+        self.time[self.count] = t
+        self.data[self.count] = [master.value(inst, var) for inst, var in master.record]
+        self.count += 1
 
     def on_end(self, master):
         pass
 
     def arrays(self):
-        data = np.array(self.rows, dtype=float).reshape(len(self.rows), len(self.names))
-        return np.array(self.time), {n: data[:, i] for i, n in enumerate(self.names)}
+        n = self.count
+        return self.time[:n], {name: self.data[:n, i] for i, name in enumerate(self.names)}
 
 
 class Progress:
