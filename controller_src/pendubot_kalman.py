@@ -14,18 +14,11 @@ covariance(form) gives the error covariance of that estimate: P(k|k) or P(k|k-1)
 """
 import math
 
+from .pendubot_sums import dot
+
 C_SELECT = ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
 FORMS = ("filter", "predictor")
 GAIN_MODES = ("steady", "time_varying")
-
-
-def dot(a, b):
-    """Sum of products, added left to right from 0.0: the same bits on every Python (sum() of floats is
-    compensated since Python 3.12, so its last bits depend on the interpreter version)."""
-    total = 0.0
-    for x, y in zip(a, b):
-        total += x * y
-    return total
 
 
 def matmul(a, b):

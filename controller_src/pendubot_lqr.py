@@ -4,6 +4,8 @@ tau = -K (x - x_op), x = [q1, qd1, q2, qd2], x_op = [q1_op, 0, q2_op, 0], then c
 """
 import math
 
+from .pendubot_sums import dot
+
 # The paper's printed gain (Section III); control law u = -K x.
 PAPER_K = (-59.8531, -38.7811, -59.8290, -37.1507)
 
@@ -15,15 +17,6 @@ def deviation(q1, q2, qd1, qd2, q1_op=math.pi / 2, q2_op=0.0):
 
 def saturate(value, limit):
     return max(-limit, min(limit, value))
-
-
-def dot(a, b):
-    """Sum of products, added left to right from 0.0: the same bits on every Python (sum() of floats is
-    compensated since Python 3.12, so its last bits depend on the interpreter version)."""
-    total = 0.0
-    for x, y in zip(a, b):
-        total += x * y
-    return total
 
 
 def lqr_torque(K, x_dev, tau_max):

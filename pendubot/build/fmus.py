@@ -40,8 +40,10 @@ FMU_SOURCES = (
     FmuSource("PendubotPlant", "plant_src/pendubot_plant.py", ("plant_src/pendubot_dynamics.py",)),
     FmuSource("NoiseSource", "controller_src/pendubot_noise_source.py", ("controller_src/pendubot_noise.py",)),
     FmuSource("KalmanEstimator", "controller_src/pendubot_kalman_estimator.py",
-              ("controller_src/pendubot_kalman.py", "controller_src/pendubot_kalman_defaults.py")),
-    FmuSource("LqrGain", "controller_src/pendubot_lqr_gain.py", ("controller_src/pendubot_lqr.py",)),
+              ("controller_src/pendubot_kalman.py", "controller_src/pendubot_kalman_defaults.py",
+               "controller_src/pendubot_sums.py")),
+    FmuSource("LqrGain", "controller_src/pendubot_lqr_gain.py",
+              ("controller_src/pendubot_lqr.py", "controller_src/pendubot_sums.py")),
 )
 RUNTIME_SOURCE = "fmu_runtime/guarded_slave.py"   # bundled as runtime.py in each FMU's package
 
