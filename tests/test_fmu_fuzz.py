@@ -564,13 +564,18 @@ class Driver:
         return status, new
 
     def op_enter(self):
-        fn = self.inst.fmu.enterInitializationMode
-        refusal = self.not_allowed("fmi2EnterInitializationMode")
+        return self.transition("enterInitializationMode", "fmi2EnterInitializationMode",
+                               self.inst.fmu.enterInitializationMode, "initialization")
+
+    def transition(self, call, fmi_name, fn, phase):
+        """A call that only moves the state machine: refused where FMI 2.0 does not allow it, else fmi2OK with no
+        message and the instance in `phase`."""
+        refusal = self.not_allowed(fmi_name)
         if refusal:
-            return self.refused("enterInitializationMode", fn, refusal)
-        status, _, new = self.inst.call("enterInitializationMode", fn)
+            return self.refused(call, fn, refusal)
+        status, _, new = self.inst.call(call, fn)
         assert status == 0 and not new, new
-        self.phase = "initialization"
+        self.phase = phase
         return status, new
 
     def op_exit(self):
@@ -678,14 +683,7 @@ class Driver:
         return self.refused("doStep", lambda: self.inst.fmu.doStep(t, h), message, "slave_refused") + (self.values(),)
 
     def op_terminate(self):
-        fn = self.inst.fmu.terminate
-        refusal = self.not_allowed("fmi2Terminate")
-        if refusal:
-            return self.refused("terminate", fn, refusal)
-        status, _, new = self.inst.call("terminate", fn)
-        assert status == 0 and not new, new
-        self.phase = "terminated"
-        return status, new
+        return self.transition("terminate", "fmi2Terminate", self.inst.fmu.terminate, "terminated")
 
     def op_reset(self):
         status, _, new = self.inst.call("reset", self.inst.fmu.reset)
