@@ -13,31 +13,14 @@ from pendubot import ROOT
 from pendubot.run import runner
 from pendubot.run.runner import run_scenario
 
+from observers import AtStep, run_with_observer
+
 LQG = ROOT / "scenarios" / "lqg.toml"
-
-
-class FailAt:
-    def __init__(self, step, exc):
-        self.step, self.exc = step, exc
-
-    def on_start(self, master):
-        pass
-
-    def on_step(self, master, k, t):
-        if k == self.step:
-            raise self.exc
-
-    def on_end(self, master):
-        pass
-
-
-def run_with_observer(observer, **kw):
-    return run_scenario(LQG, warn=lambda m: None, observers=[observer], **kw)
 
 
 def test_observer_exception_keeps_the_record(tmp_path):
     reference = run_scenario(LQG)
-    result = run_with_observer(FailAt(50, RuntimeError("observer bug")), out_dir=tmp_path)
+    result = run_with_observer(AtStep(50, then=RuntimeError("observer bug")), out_dir=tmp_path)
     assert result.status == "failed" and "RuntimeError" in result.error and "observer bug" in result.error
     assert len(result.time) == 51  # the recorder (first observer) saw step 50 before the failing one
     np.testing.assert_array_equal(result.signals["plant.q1"], reference.signals["plant.q1"][:51])
@@ -47,7 +30,7 @@ def test_observer_exception_keeps_the_record(tmp_path):
 
 def test_keyboard_interrupt_writes_then_propagates(tmp_path):
     with pytest.raises(KeyboardInterrupt):
-        run_with_observer(FailAt(120, KeyboardInterrupt()), out_dir=tmp_path)
+        run_with_observer(AtStep(120, then=KeyboardInterrupt()), out_dir=tmp_path)
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["status"] == "interrupted" and saved["steps_recorded"] == 121
 

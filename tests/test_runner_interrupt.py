@@ -25,7 +25,8 @@ import pytest
 from pendubot import ROOT
 from pendubot.cosim.scenario import load_scenario
 from pendubot.design.block import designed_values
-from pendubot.run.runner import run_scenario
+
+from observers import AtStep, run_with_observer
 
 LQG = ROOT / "scenarios" / "lqg.toml"
 TRIES = 20
@@ -148,38 +149,10 @@ def test_sigint_from_outside_keeps_the_data_every_time(tmp_path, _sigint):
 
 
 # --- the mechanism, in this process ---------------------------------------------------------------------------
-class AtStep:
-    """Observer: at step k, note the SIGINT handler, then do `then`: "sigint" (send SIGINT twice to this
-    process), an exception to raise, or None (only look)."""
-
-    def __init__(self, step, then="sigint"):
-        self.step, self.then, self.handler = step, then, None
-
-    def on_start(self, master):
-        pass
-
-    def on_step(self, master, k, t):
-        if k != self.step:
-            return
-        self.handler = signal.getsignal(signal.SIGINT)
-        if self.then == "sigint":
-            signal.raise_signal(signal.SIGINT)
-            signal.raise_signal(signal.SIGINT)   # a second Ctrl-C: still one stop, at the next point
-        elif self.then is not None:
-            raise self.then
-
-    def on_end(self, master):
-        pass
-
-
-def run_with(observer, **kw):
-    return run_scenario(LQG, warn=lambda m: None, observers=[observer], **kw)
-
-
 def test_sigint_only_asks_and_the_run_stops_at_the_next_point(tmp_path):
     probe = AtStep(50)
     with pytest.raises(KeyboardInterrupt, match="interrupted"):
-        run_with(probe, out_dir=tmp_path)
+        run_with_observer(probe, out_dir=tmp_path)
     assert probe.handler is not signal.default_int_handler   # during the run: the recording handler
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # afterwards: the previous one
     saved = json.loads((tmp_path / "metrics.json").read_text())
@@ -187,7 +160,7 @@ def test_sigint_only_asks_and_the_run_stops_at_the_next_point(tmp_path):
 
 
 def test_previous_handler_is_back_after_a_failure():
-    result = run_with(AtStep(20, then=RuntimeError("observer bug")))
+    result = run_with_observer(AtStep(20, then=RuntimeError("observer bug")))
     assert result.status == "failed"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
@@ -197,7 +170,7 @@ def test_ignored_sigint_stays_ignored():
     probe = AtStep(20, then=None)
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        assert run_with(probe).status == "ok"
+        assert run_with_observer(probe).status == "ok"
         assert probe.handler is signal.SIG_IGN and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, previous)
@@ -206,7 +179,7 @@ def test_ignored_sigint_stays_ignored():
 def test_a_run_off_the_main_thread_installs_nothing():
     """Signal handlers can only be set in the main thread: a run in another thread keeps today's behaviour."""
     probe, results = AtStep(20, then=None), []
-    thread = threading.Thread(target=lambda: results.append(run_with(probe)))
+    thread = threading.Thread(target=lambda: results.append(run_with_observer(probe)))
     thread.start()
     thread.join(timeout=120)
     assert results and results[0].status == "ok"
