@@ -20,9 +20,15 @@ class Status(IntEnum):
     PENDING = 5
 
     @classmethod
+    def of(cls, code):
+        """The Status of an fmi2Status code; the code itself when it is none."""
+        return cls(code) if code in cls._value2member_map_ else code
+
+    @classmethod
     def name_of(cls, code):
         """'error' for 3; the number itself for a code that is no fmi2Status."""
-        return cls(code).name.lower() if code in cls._value2member_map_ else str(code)
+        status = cls.of(code)
+        return status.name.lower() if isinstance(status, cls) else str(code)
 
 
 class FmuInstance:
@@ -68,7 +74,7 @@ class FmuInstance:
             code = code if isinstance(code, int) else Status.OK
         except FMICallException as exc:
             code = exc.status
-        return Status(code) if code in Status._value2member_map_ else code
+        return Status.of(code)
 
     def log_text(self, last=5):
         """The last messages, '[Error] text | ...'."""
