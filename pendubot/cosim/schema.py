@@ -114,7 +114,7 @@ def _check_table(file, path, table, keys, top):
         if key in table:
             _check_value(file, path + (key,), table[key], spec, top)
         elif spec.required:
-            raise file.error(path, f"{key_name(path + (key,))} is missing" + (f" ({spec.unit})" if spec.unit else "")
+            raise file.error(path, f"{key_name(path + (key,))} is missing{_unit(spec)}"
                              + (f"; give a [{key}] table" if spec.kinds() == ("table",) else ""))
 
 
@@ -123,12 +123,11 @@ def _check_value(file, path, value, spec, top):
     kind = next((k for k in spec.kinds() if is_kind(value, k)), None)
     if kind is None:
         wanted = " or ".join(KINDS[k] for k in spec.kinds())
-        raise file.error(path, f"{name} = {_short(value)} must be {wanted}"
-                               + (f" ({spec.unit})" if spec.unit else ""))
+        raise file.error(path, f"{name} = {_short(value)} must be {wanted}{_unit(spec)}")
     if spec.choices and value not in spec.choices:
         raise file.error(path, f"{name} = {value!r} is not known; use one of {', '.join(map(repr, spec.choices))}")
     if spec.positive and not value > 0:
-        raise file.error(path, f"{name} = {value!r} must be positive" + (f" ({spec.unit})" if spec.unit else ""))
+        raise file.error(path, f"{name} = {value!r} must be positive{_unit(spec)}")
     if spec.minimum is not None and not value >= spec.minimum:
         raise file.error(path, f"{name} = {value!r} must be >= {spec.minimum:g}")
     if kind == "table" and spec.keys is not None:
@@ -147,6 +146,10 @@ def is_kind(value, kind):
     if kind == "integer":
         return isinstance(value, int) and not isinstance(value, bool)
     return isinstance(value, {"boolean": bool, "string": str, "table": dict, "list": list}.get(kind, object))
+
+
+def _unit(spec):
+    return f" ({spec.unit})" if spec.unit else ""
 
 
 def _short(value):
