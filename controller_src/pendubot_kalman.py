@@ -89,7 +89,7 @@ class DiscreteKalmanFilter:
         self.C = [list(r) for r in C_SELECT]
         self.M_steady = M
         self.gain_mode = gain_mode
-        self.x = [float(v) for v in x0]            # x(k|k-1)
+        self.x = list(x0)   # x(k|k-1): floats, or arrays across runs in the batch engine (the rest stays floats)
         self.P = [list(map(float, r)) for r in P0]  # P(k|k-1)
 
     def gain(self):

@@ -15,9 +15,13 @@ def deviation(q1, q2, qd1, qd2, q1_op=math.pi / 2, q2_op=0.0):
     return (q1 - q1_op, qd1, q2 - q2_op, qd2)
 
 
-def saturate(value, limit):
-    return max(-limit, min(limit, value))
+def saturate(value, limit, num=None):
+    """value clipped to [-limit, limit]; num=numpy clips an array of runs elementwise (the batch engine)."""
+    if num is None:
+        return max(-limit, min(limit, value))
+    return num.maximum(-limit, num.minimum(limit, value))
 
 
-def lqr_torque(K, x_dev, tau_max):
-    return saturate(-dot(K, x_dev), tau_max)
+def lqr_torque(K, x_dev, tau_max, num=None):
+    """K and x_dev: floats, or arrays across runs (then num=numpy)."""
+    return saturate(-dot(K, x_dev), tau_max, num)

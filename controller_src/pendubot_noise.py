@@ -19,8 +19,14 @@ class GaussianNoise:
         self.current = tuple(0.0 for _ in range(channels))
 
     def draw(self, variances):
-        self.current = tuple(self._rng.gauss(0.0, 1.0) * math.sqrt(v) for v in variances)
+        self.current = tuple(z * math.sqrt(v) for z, v in zip(self.standard_normals(len(variances)), variances))
         return self.current
+
+    def standard_normals(self, count):
+        """The next `count` standard-normal numbers of the generator, in the order draw() uses them (channel by
+        channel, draw by draw); the batch engine takes a whole run's draws at once and scales them the same way."""
+        gauss = self._rng.gauss
+        return [gauss(0.0, 1.0) for _ in range(count)]
 
     def get_state(self):
         """JSON-friendly snapshot: the generator state and the held sample."""

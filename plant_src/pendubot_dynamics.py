@@ -10,6 +10,10 @@ Equations of motion (Spong/Block; Fantoni, Lozano, Spong 2000), M(q) qdd + C(q, 
     G = [b4 g cos q1 + b5 g cos(q1 + q2), b5 g cos(q1 + q2)]
 The paper's C (sin(beta)) and G1 (cos q2) are misprints; these forms reproduce its A and B.
 Optional viscous joint friction adds [b_f1 qd1, b_f2 qd2] on the left-hand side.
+
+The functions of the state take `trig`, the module whose cos and sin they use: math (floats, inside the FMU) by
+default, or numpy, so that the batch engine runs the same equations elementwise on arrays of many runs (each
+operation is IEEE float64 either way; the sweep's verification sample checks the bits against the FMU).
 """
 import math
 
@@ -51,8 +55,8 @@ def parameter_problems(values):
     return problems
 
 
-def mass_matrix(p, q2):
-    c2 = math.cos(q2)
+def mass_matrix(p, q2, trig=math):
+    c2 = trig.cos(q2)
     m12 = p.beta2 + p.beta3 * c2
     return ((p.beta1 + p.beta2 + 2.0 * p.beta3 * c2, m12), (m12, p.beta2))
 
@@ -67,20 +71,20 @@ def gravity_vector(p, q1, q2):
     return (p.beta4 * p.g * math.cos(q1) + p.beta5 * p.g * c12, p.beta5 * p.g * c12)
 
 
-def accelerations(p, s, tau):
+def accelerations(p, s, tau, trig=math):
     """Joint accelerations (qdd1, qdd2) at state s = (q1, q2, qd1, qd2) under torque tau on joint 1.
 
     M, C and G written out (the hot path of every integration step); equal to mass_matrix, coriolis_matrix and
     gravity_vector above: r = [tau, 0] - C qd - G - friction, qdd = M^-1 r.
     """
     q1, q2, qd1, qd2 = s
-    c2 = math.cos(q2)
+    c2 = trig.cos(q2)
     m12 = p.beta2 + p.beta3 * c2
     m11 = p.beta1 + p.beta2 + 2.0 * p.beta3 * c2
     m22 = p.beta2
-    h = p.beta3 * math.sin(q2)
-    g2 = p.beta5 * p.g * math.cos(q1 + q2)
-    g1 = p.beta4 * p.g * math.cos(q1) + g2
+    h = p.beta3 * trig.sin(q2)
+    g2 = p.beta5 * p.g * trig.cos(q1 + q2)
+    g1 = p.beta4 * p.g * trig.cos(q1) + g2
     r1 = tau + h * qd2 * qd1 + h * (qd1 + qd2) * qd2 - g1 - p.b1 * qd1
     r2 = -h * qd1 * qd1 - g2 - p.b2 * qd2
     det = m11 * m22 - m12 * m12
@@ -93,26 +97,26 @@ def rhs(p, s, tau):
     return (s[2], s[3], qdd1, qdd2)
 
 
-def total_energy(p, s):
+def total_energy(p, s, trig=math):
     """Kinetic plus potential energy [J]; potential is zero with both links horizontal (q1 = 0, q2 = 0)."""
     q1, q2, qd1, qd2 = s
-    (m11, m12), (_, m22) = mass_matrix(p, q2)
+    (m11, m12), (_, m22) = mass_matrix(p, q2, trig)
     kinetic = 0.5 * (m11 * qd1 * qd1 + 2.0 * m12 * qd1 * qd2 + m22 * qd2 * qd2)
-    potential = p.g * (p.beta4 * math.sin(q1) + p.beta5 * math.sin(q1 + q2))
+    potential = p.g * (p.beta4 * trig.sin(q1) + p.beta5 * trig.sin(q1 + q2))
     return kinetic + potential
 
 
-def rk4_step(p, s, tau, dt):
+def rk4_step(p, s, tau, dt, trig=math):
     """One classical Runge-Kutta step of length dt with tau held constant (stages written out)."""
     q1, q2, w1, w2 = s
     half = 0.5 * dt
-    a1, b1 = accelerations(p, s, tau)
+    a1, b1 = accelerations(p, s, tau, trig)
     k2 = (q1 + half * w1, q2 + half * w2, w1 + half * a1, w2 + half * b1)
-    a2, b2 = accelerations(p, k2, tau)
+    a2, b2 = accelerations(p, k2, tau, trig)
     k3 = (q1 + half * k2[2], q2 + half * k2[3], w1 + half * a2, w2 + half * b2)
-    a3, b3 = accelerations(p, k3, tau)
+    a3, b3 = accelerations(p, k3, tau, trig)
     k4 = (q1 + dt * k3[2], q2 + dt * k3[3], w1 + dt * a3, w2 + dt * b3)
-    a4, b4 = accelerations(p, k4, tau)
+    a4, b4 = accelerations(p, k4, tau, trig)
     c = dt / 6.0
     return (q1 + c * (w1 + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
             q2 + c * (w2 + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
@@ -120,12 +124,19 @@ def rk4_step(p, s, tau, dt):
             w2 + c * (b1 + 2.0 * b2 + 2.0 * b3 + b4))
 
 
-def integrate(p, s, tau, step_s, substeps):
+def integrate(p, s, tau, step_s, substeps, trig=math):
     """Advance s over step_s with tau held (zero-order hold), using `substeps` equal RK4 substeps."""
     dt = step_s / substeps
     for _ in range(substeps):
-        s = rk4_step(p, s, tau, dt)
+        s = rk4_step(p, s, tau, dt, trig)
     return s
+
+
+def clipped_torque(tau, tau_max, num=None):
+    """tau clipped to [-tau_max, tau_max]; num=numpy clips an array of runs elementwise."""
+    if num is None:
+        return max(-tau_max, min(tau_max, tau))
+    return num.maximum(-tau_max, num.minimum(tau_max, tau))
 
 
 def equilibrium_torque(p, q1, q2):

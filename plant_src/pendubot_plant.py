@@ -81,7 +81,7 @@ class PendubotPlant(Fmi2Slave):
         return nonfinite_inputs(self, ("tau",))
 
     def advance(self, t, h):
-        tau = max(-self.tau_max, min(self.tau_max, self.tau))
+        tau = dyn.clipped_torque(self.tau, self.tau_max)
         try:
             s = dyn.integrate(self._params(), self._s, tau, h, int(self.substeps))
         except (ArithmeticError, ValueError):  # e.g. cos(inf) in an RK4 stage that already overflowed
