@@ -1,30 +1,34 @@
 """Are two sweep results the same? Compares results.parquet of two output folders, run by run (by run_id), on
-every column except the ones that depend on the machine (wall_s, cpu_s, worker, worker_peak_rss_mb, finished_at).
+every column except the ones that depend on the machine (wall_s, cpu_s, worker, worker_peak_rss_mb, finished_at) and
+the ones that say how a run was computed (engine, verified): so it also compares a batch-engine sweep with an FMU one.
 
     python tools/compare_results.py results/sweeps/noise_lqr_vs_lqg /elsewhere/noise_lqr_vs_lqg
 
-Values must be equal bit for bit (NaN equals NaN). Exit status 0 when they are, 1 otherwise (the differing runs
+Values must be equal bit for bit (a float's 64 bits; NaN equals NaN). Exit status 0 when they are, 1 otherwise (the differing runs
 and columns are printed).
 """
 import argparse
 import math
+import struct
 import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from pendubot.sweep.store import NONDETERMINISTIC_COLUMNS  # noqa: E402
+from pendubot.sweep.store import ENGINE_COLUMNS, NONDETERMINISTIC_COLUMNS  # noqa: E402
+
+SKIPPED = NONDETERMINISTIC_COLUMNS + ENGINE_COLUMNS
 
 
 def rows(folder):
     table = pq.read_table(Path(folder) / "results.parquet")
-    return {r["run_id"]: {k: v for k, v in r.items() if k not in NONDETERMINISTIC_COLUMNS} for r in table.to_pylist()}
+    return {r["run_id"]: {k: v for k, v in r.items() if k not in SKIPPED} for r in table.to_pylist()}
 
 
 def same(a, b):
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
+    if isinstance(a, float) and isinstance(b, float):
+        return (math.isnan(a) and math.isnan(b)) or struct.pack("<d", a) == struct.pack("<d", b)
     return type(a) is type(b) and a == b
 
 

@@ -11,13 +11,11 @@ hash of the files, e.g. resources/pendubotplant_1a2b3c4d/): the adapter, its pla
 __init__.py, and fmu_runtime/guarded_slave.py as runtime.py, which the adapters import relatively
 (`from .runtime import GuardedSlave`; in the checkout, plant_src/runtime.py stands in for it).
 """
-import hashlib
 import importlib.util
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 
 # Imported here, at module load: once a pythonfmu FMU runs in this process, `import pythonfmu` would find the
@@ -26,26 +24,8 @@ from pythonfmu import FmuBuilder
 
 from pendubot import FMU_DIR, ROOT
 from pendubot.build.archive import serialize_description, set_content_guid, write_reproducible_zip
+from pendubot.build.bundle import FMU_SOURCES, package_files, package_name  # FMU_SOURCES: also for the tests
 from pendubot.build.native_proxy import wrap_binaries
-
-
-@dataclass(frozen=True)
-class FmuSource:
-    model: str        # model identifier and class name
-    script: str       # path relative to ROOT
-    modules: tuple    # plain modules bundled beside the script, relative to ROOT
-
-
-FMU_SOURCES = (
-    FmuSource("PendubotPlant", "plant_src/pendubot_plant.py", ("plant_src/pendubot_dynamics.py",)),
-    FmuSource("NoiseSource", "controller_src/pendubot_noise_source.py", ("controller_src/pendubot_noise.py",)),
-    FmuSource("KalmanEstimator", "controller_src/pendubot_kalman_estimator.py",
-              ("controller_src/pendubot_kalman.py", "controller_src/pendubot_kalman_defaults.py",
-               "controller_src/pendubot_sums.py")),
-    FmuSource("LqrGain", "controller_src/pendubot_lqr_gain.py",
-              ("controller_src/pendubot_lqr.py", "controller_src/pendubot_sums.py")),
-)
-RUNTIME_SOURCE = "fmu_runtime/guarded_slave.py"   # bundled as runtime.py in each FMU's package
 
 # unit -> (SI base-unit exponents, display units as (name, factor))
 UNITS = {
@@ -99,8 +79,7 @@ def build_fmu(source, dest):
     with tempfile.TemporaryDirectory(prefix=f"pendubot_build_{source.model}_") as tmp:
         stage = Path(tmp) / "stage"
         files = package_files(source)
-        digest = hashlib.sha256(b"".join(name.encode() + b"\0" + data for name, data in sorted(files.items())))
-        package = stage / f"{source.model.lower()}_{digest.hexdigest()[:8]}"
+        package = stage / package_name(source, files)
         package.mkdir(parents=True)
         for name, data in files.items():
             (package / name).write_bytes(data)
@@ -114,16 +93,6 @@ def build_fmu(source, dest):
         _rewrite_archive(Path(raw), target, slave)
         _forget_modules(stage)
     return target
-
-
-def package_files(source):
-    """{file name: bytes} of the package an FMU bundles: its source package's __init__.py, the adapter, its plain
-    modules and the runtime, all as they are in the checkout."""
-    folder = (ROOT / source.script).parent
-    files = {"__init__.py": (folder / "__init__.py").read_bytes(), "runtime.py": (ROOT / RUNTIME_SOURCE).read_bytes()}
-    for path in (source.script, *source.modules):
-        files[Path(path).name] = (ROOT / path).read_bytes()
-    return files
 
 
 def _instantiate(script, class_name, stage):

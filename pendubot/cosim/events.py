@@ -25,5 +25,5 @@ class TimedEvents:
     def transform(self, master, inst, var, value):
         for ev in self.events:
             if ev.add is not None and ev.variable == (inst.name, var.name) and self._active(ev, master.time):
-                value += ev.add
+                value = value + ev.add   # a new value: an array of runs (batch engine) is shared, not changed
         return value

@@ -81,6 +81,7 @@ class Master:
                 if (inst.name, name) not in targets and name not in sc.components[inst.name].values:
                     self.warnings.append(f"input {inst.name}.{name} is not connected; it keeps its start value "
                                          f"(set it under [components.{inst.name}.values] to silence this)")
+        self.input_warnings = len(self.warnings)   # the warnings before this are about inputs, the rest values
         for name, comp in sc.components.items():
             inst = self.instances[name]
             for var_name in comp.values:

@@ -30,3 +30,8 @@ def set_values(slave, variables, values):
     for kind, idx in by_type(variables):
         cast = _CASTS[kind]
         _SETTERS[kind](slave)([variables[i].valueReference for i in idx], [cast(values[i]) for i in idx])
+
+
+def cast(variable):
+    """The Python type a value of this variable is set as: float for a Real, int for an Integer, ..."""
+    return _CASTS[_KIND[variable.type]]

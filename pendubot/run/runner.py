@@ -176,6 +176,13 @@ def write_json(path, obj):
         tmp.write_text(text)
 
 
+def with_metric_record(scenario):
+    """The scenario recording what it records plus what its metrics need (an empty record stays empty: the master
+    records every output then)."""
+    record = scenario.record and scenario.record + [v for v in metric_variables(scenario) if v not in scenario.record]
+    return replace(scenario, record=record)
+
+
 def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=False, mode=None, warn=print,
                  deadline_s=None, observers=()):
     """deadline_s: optional wall-time budget in seconds, counted from this call; a run still going then stops
@@ -186,8 +193,7 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
         scenario = load_scenario(scenario, overrides)
     if scenario.designed is None:
         scenario = scenario.with_designed(designed_values(scenario))
-    record = scenario.record and scenario.record + [v for v in metric_variables(scenario) if v not in scenario.record]
-    scenario = replace(scenario, mode=mode or scenario.mode, record=record)
+    scenario = replace(with_metric_record(scenario), mode=mode or scenario.mode)
     recorder = Recorder()
     own = [recorder] + ([Progress()] if progress else [])
     if deadline_s is not None:

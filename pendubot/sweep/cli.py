@@ -3,7 +3,8 @@ import argparse
 import sys
 
 from pendubot.cosim.scenario import ScenarioError
-from pendubot.sweep.run import run_sweep
+from pendubot.sweep.chunks import DEFAULT_CHUNK
+from pendubot.sweep.run import ENGINES, run_sweep
 from pendubot.sweep.spec import SweepError
 from pendubot.sweep.summary import format_summary
 
@@ -20,6 +21,12 @@ def add_arguments(parser):
     parser.add_argument("--timeseries", action="store_true", help="also keep every run's time series")
     parser.add_argument("--limit", type=int, default=None, help="run at most N runs now (the rest with --resume)")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
+    parser.add_argument("--engine", choices=ENGINES, default="auto",
+                        help="auto (default): the batch engine (many runs in lockstep on numpy, a sample of them "
+                             "rerun on the FMUs and compared bit for bit) where it runs the scenario exactly, else "
+                             "the FMUs; batch: refuse a base it cannot run; fmu: every run on the FMUs")
+    parser.add_argument("--chunk-size", type=int, default=None,
+                        help=f"runs per batch-engine task (default {DEFAULT_CHUNK})")
     return parser
 
 
@@ -29,7 +36,7 @@ def cmd_sweep(args):
     try:
         result = run_sweep(args.sweep, out_dir=args.out, workers=args.workers, dask=args.dask, resume=args.resume,
                            timeseries=args.timeseries or None, progress=True, plots=not args.no_plots,
-                           limit=args.limit)
+                           limit=args.limit, engine=args.engine, chunk_size=args.chunk_size)
     except KeyboardInterrupt:
         return 130
     except (SweepError, ScenarioError) as exc:

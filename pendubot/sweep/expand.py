@@ -33,6 +33,7 @@ class RunSpec:
     timeout_s: float = None
     timeseries: bool = False
     designed: dict = None       # {inst: {parameter: value}} from the [design] block, set by check_runs
+    verify: bool = False        # in the batch engine's verification sample: also run on the FMUs and compared
 
     def inputs(self):
         row = {"run_id": self.run_id, "index": self.index, "base": self.base, "base_file": self.base_file,

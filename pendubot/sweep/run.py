@@ -1,7 +1,9 @@
 """run_sweep: check, expand, compute each design once, run on an executor, store, summarize, plot."""
 import hashlib
 import json
+import random
 import time
+from functools import partial
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -9,6 +11,7 @@ from pendubot.atomic import replacing
 from pendubot.cosim.scenario import ScenarioError
 from pendubot.provenance import provenance
 from pendubot.run.runner import Failure
+from pendubot.sweep.chunks import DEFAULT_CHUNK, make_chunks, run_task
 from pendubot.sweep.executors import make_executor
 from pendubot.sweep.expand import expand
 from pendubot.sweep.spec import Sweep, SweepError, load_sweep
@@ -63,11 +66,48 @@ def default_out_dir(sweep_path):
     return Path("results") / "sweeps" / Path(sweep_path).stem
 
 
+ENGINES = ("auto", "batch", "fmu")
+
+
+def choose_engines(sweep, specs, engine):
+    """{base: (engine, why)}: "batch" where the batch engine runs the base exactly as the FMUs would (engine auto or
+    batch), else "fmu"; engine "batch" on a base it cannot run is a SweepError."""
+    from pendubot.batch.support import unsupported
+    if engine not in ENGINES:
+        raise SweepError(f"engine {engine!r} is not known; use one of {', '.join(ENGINES)}")
+    chosen = {}
+    for spec in specs:
+        if spec.base in chosen:
+            continue
+        if engine == "fmu":
+            chosen[spec.base] = ("fmu", "--engine fmu")
+            continue
+        why = unsupported(build_scenario(spec))
+        if why and engine == "batch":
+            raise SweepError(f"{sweep.path}: --engine batch cannot run base {spec.base}: {why}; use --engine auto "
+                             "or fmu")
+        chosen[spec.base] = ("fmu", why) if why else ("batch", "built only from this project's FMUs")
+    return chosen
+
+
+def mark_verification_sample(sweep, specs, engines):
+    """At least 3 (about 1 percent) of the batch engine's runs, drawn with the sweep's seed, are also run on the FMUs
+    and compared bit for bit. Returns their run_ids."""
+    batch = [s for s in specs if engines[s.base][0] == "batch"]
+    count = min(len(batch), max(3, round(0.01 * len(batch))))
+    sample = random.Random(f"verify-{sweep.seed}").sample(batch, count)
+    for spec in sample:
+        spec.verify = True
+    return sorted(s.run_id for s in sample)
+
+
 def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, timeseries=None, progress=True,
-              plots=True, limit=None, log=print, executor=None, fn=run_spec):
+              plots=True, limit=None, log=print, executor=None, fn=run_spec, engine="auto", chunk_size=None):
     """Run a sweep file. workers: local processes (default: one per core; 0: in this process); dask: a scheduler
     address or "local"; resume: skip the runs already recorded in out_dir/parts; limit: run at most this many
-    runs now (the rest later with resume=True). Returns a SweepResult; raises SweepError before anything runs."""
+    runs now (the rest later with resume=True); engine: "auto" (the batch engine where it runs the scenario
+    exactly, else the FMUs), "batch" or "fmu"; chunk_size: runs per batch-engine task. Returns a SweepResult;
+    raises SweepError before anything runs, and after the sweep if the verification sample found a difference."""
     t_start = time.perf_counter()
     sweep = load_sweep(sweep_path)
     if timeseries is not None:
@@ -76,6 +116,8 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
     if not specs:
         raise SweepError(f"{sweep.path}: the sweep has no runs")
     check_runs(sweep, specs)
+    engines = choose_engines(sweep, specs, engine)
+    sample = mark_verification_sample(sweep, specs, engines)
     out = Path(out_dir) if out_dir is not None else default_out_dir(sweep.path)
     out.mkdir(parents=True, exist_ok=True)
     lock = _lock(out)
@@ -90,14 +132,20 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
         skipped = len(specs) - len(todo)
         if limit is not None:
             todo = todo[:max(0, int(limit))]
-        _write_manifest(out, sweep, specs)
+        _write_manifest(out, sweep, specs, engines)
         executor = executor or make_executor(workers, dask)
         note = f" ({sweep.duplicates} identical runs listed once)" if sweep.duplicates else ""
         log(f"{sweep.path.name}: {len(specs)} runs{note}; {skipped} already finished, {len(todo)} to run now "
             f"-> {out}")
+        for base, (name, why) in engines.items():
+            log(f"  {base}: {'batch engine' if name == 'batch' else 'FMUs'} ({why})")
+        batch = [s for s in todo if engines[s.base][0] == "batch"]
+        tasks = make_chunks(batch, chunk_size or DEFAULT_CHUNK, set(sweep.seed_targets)) + [
+            s for s in todo if engines[s.base][0] == "fmu"]
         bar = SweepProgress(sweep.path.stem, len(specs), already=skipped, enabled=progress)
-        _execute(executor, todo, fn, out, bar, log, skipped)
+        _execute(executor, tasks, partial(run_task, fmu=fn), out, bar, log, skipped)
         table = consolidate(out, sweep, specs)
+        verdict = _write_verification(out, table, sample)
         summary = summarize(table, sweep)
         files = [out / "results.parquet"] + write_summary(out, summary)
         if plots and table.num_rows:
@@ -111,7 +159,26 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
         _unlock(lock)
     result = SweepResult(sweep, out, table, len(specs), len(todo), skipped, summary, files,
                          time.perf_counter() - t_start)
+    if verdict["differs"]:
+        raise SweepError(f"the batch engine's results differ from the FMUs' in {len(verdict['differs'])} of the "
+                         f"{verdict['checked']} runs of the verification sample ({out / 'verification.json'}): "
+                         f"{verdict['differs'][0]}; rerun with --engine fmu, and report it")
+    if verdict["checked"]:
+        log(f"verification: {verdict['checked']} batch-engine runs rerun on the FMUs, identical bit for bit")
     return result
+
+
+def _write_verification(out, table, sample):
+    """verification.json: the sample and, per run checked so far, its verdict."""
+    verdicts = dict(zip(table.column("run_id").to_pylist(), table.column("verified").to_pylist())) \
+        if "verified" in table.column_names else {}
+    checked = {run_id: verdicts[run_id] for run_id in sample if verdicts.get(run_id)}
+    verdict = {"sample": sample, "checked": len(checked),
+               "identical": sum(v == "identical" for v in checked.values()),
+               "differs": [f"{run_id}: {v}" for run_id, v in checked.items() if v != "identical"]}
+    with replacing(out / "verification.json") as tmp:
+        tmp.write_text(json.dumps(verdict, indent=2) + "\n")
+    return verdict
 
 
 def _execute(executor, todo, fn, out, bar, log, recorded_before):
@@ -123,12 +190,13 @@ def _execute(executor, todo, fn, out, bar, log, recorded_before):
         if todo:
             with executor:
                 log(f"running on {executor.describe()}")
-                for row in executor.run(todo, fn):
-                    series = row.pop("_timeseries", None)
-                    if series is not None:
-                        write_timeseries(out, row["run_id"], series)
-                    writer.add(row)
-                    bar.update(row)
+                for rows in executor.run(todo, fn):
+                    for row in rows if isinstance(rows, list) else [rows]:   # a chunk gives a list
+                        series = row.pop("_timeseries", None)
+                        if series is not None:
+                            write_timeseries(out, row["run_id"], series)
+                        writer.add(row)
+                        bar.update(row)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -140,9 +208,10 @@ def _execute(executor, todo, fn, out, bar, log, recorded_before):
         raise KeyboardInterrupt
 
 
-def _write_manifest(out, sweep, specs):
+def _write_manifest(out, sweep, specs, engines):
     manifest = {"sweep_file": str(sweep.path), "sweep_sha256": hashlib.sha256(sweep.file.text.encode()).hexdigest(),
                 "bases": {name: str(path) for name, (_, path) in zip(sweep.base_names, sweep.bases)},
+                "engines": {base: {"engine": name, "why": why} for base, (name, why) in engines.items()},
                 "runs": len(specs), "meta": sweep.meta(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                 "provenance": provenance()}
     with replacing(out / "sweep.json") as tmp:

@@ -10,6 +10,7 @@ from pendubot.atomic import replacing
 from pendubot.provenance import provenance
 
 NONDETERMINISTIC_COLUMNS = ("wall_s", "cpu_s", "worker", "worker_peak_rss_mb", "finished_at")
+ENGINE_COLUMNS = ("engine", "verified")   # how a run was computed: the batch engine or the FMUs, and its check
 
 
 COLUMN_ORDER = ("run_id", "index", "base", "base_file", "draw", "seed", "axis.", "set.", "design.", "status",

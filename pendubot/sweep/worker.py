@@ -11,7 +11,7 @@ from dataclasses import replace
 from pendubot.cosim.scenario import ScenarioError, scenario_from_file
 from pendubot.cosim.toml_file import TomlFile
 from pendubot.run.metrics import metric_variables
-from pendubot.run.runner import Failure, run_scenario
+from pendubot.run.runner import Failure, run_scenario, with_metric_record
 from pendubot.sweep.expand import resolve_base
 
 _CACHE = {"scenarios": {}, "designs": {}}
@@ -62,15 +62,28 @@ def run_spec(spec, observers=()):
         return _run_spec(spec, observers)
 
 
+def sweep_scenario(spec):
+    """The scenario a run of the sweep runs: build_scenario(spec), recording only what the metrics need unless the
+    sweep keeps time series or the scenario names its record."""
+    scenario = build_scenario(spec)
+    if not spec.timeseries and not scenario.record:   # the metrics need these only: read no other output
+        scenario = replace(scenario, record=metric_variables(scenario))
+    return with_metric_record(scenario)
+
+
 def _run_spec(spec, observers):
     t0, cpu0 = time.perf_counter(), time.process_time()
-    row = spec.inputs()
-    warnings = []
+    row, _ = run_on_fmus(spec, observers)
+    row.update(timing(t0, cpu0))
+    return row
+
+
+def run_on_fmus(spec, observers=(), scenario=None):
+    """(row, RunResult or None): the run on the FMUs, without its timing columns."""
+    warnings, result = [], None
     failure, error, metrics, steps, series = Failure.EXCEPTION, "", {}, 0, None
     try:
-        scenario = build_scenario(spec)
-        if not spec.timeseries and not scenario.record:   # the metrics need these only: read no other output
-            scenario = replace(scenario, record=metric_variables(scenario))
+        scenario = sweep_scenario(spec) if scenario is None else scenario
         with _warnings.catch_warnings():   # numpy on a run that failed at its first step: empty means
             _warnings.filterwarnings("ignore", category=RuntimeWarning)   # and overflow in a diverged run's metrics
             result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s, observers=observers)
@@ -79,16 +92,26 @@ def _run_spec(spec, observers):
             series = {"time": result.time, **result.signals}
     except (Exception, SystemExit) as exc:   # a run's failure must never escape into the sweep (Ctrl-C does)
         error = f"{type(exc).__name__}: {exc}"
+    return run_row(spec, failure, error, metrics, steps, warnings, series, engine="fmu"), result
+
+
+def run_row(spec, failure, error, metrics, steps, warnings, series, engine):
+    """A run's row without its timing columns. warnings: what the run printed (the lines starting "warning")."""
+    row = spec.inputs()
     row.update(_outcome(failure, error, metrics))
     row["steps"] = steps
-    row["wall_s"] = time.perf_counter() - t0
-    row["cpu_s"] = time.process_time() - cpu0
-    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
-    row["worker_peak_rss_mb"] = _peak_rss_mb()
     row["warnings"] = " | ".join(w for w in warnings if w.startswith("warning"))
+    row["engine"] = engine
+    row["verified"] = ""
     if series is not None:
         row["_timeseries"] = series
     return row
+
+
+def timing(t0, cpu0, share=1.0):
+    """The timing columns of a row, from perf_counter and process_time at its start (share: this run's part)."""
+    return {"wall_s": (time.perf_counter() - t0) * share, "cpu_s": (time.process_time() - cpu0) * share,
+            "worker": f"{socket.gethostname()}:{os.getpid()}", "worker_peak_rss_mb": _peak_rss_mb()}
 
 
 def _outcome(failure, error, metrics):
@@ -103,11 +126,12 @@ def _outcome(failure, error, metrics):
 
 
 def failed_row(spec, error, failure):
-    """The row of a run that gave no result (its worker died, timed out or raised), with its Failure."""
-    row = spec.inputs()
-    row.update(_outcome(failure, error, {}))
-    row.update(steps=0, wall_s=float("nan"), cpu_s=float("nan"), worker="", worker_peak_rss_mb=float("nan"),
-               warnings="")
+    """The row of a run that gave no result (its worker died, timed out or raised), with its Failure; for a chunk of
+    runs (pendubot.sweep.chunks), the list of its runs' rows."""
+    if hasattr(spec, "specs"):
+        return [failed_row(s, error, failure) for s in spec.specs]
+    row = run_row(spec, failure, error, {}, 0, [], None, engine="")
+    row.update(wall_s=float("nan"), cpu_s=float("nan"), worker="", worker_peak_rss_mb=float("nan"))
     return row
 
 

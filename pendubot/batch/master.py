@@ -1,0 +1,115 @@
+"""BatchMaster: many runs of one scenario in lockstep, with the master's sampled-data semantics.
+
+It is pendubot.cosim.master.Master (the same static checks, evaluation order, exchange plan and exchange code, the
+same TimedEvents), with each FMU replaced by its batch component (pendubot.batch.components), which holds one value
+per run. The runs differ in their components' values (a sweep's settings, seeds, Monte Carlo draws); structure,
+design and stop time are shared. A run the FMUs would refuse (a value outside its range, parameters the adapter
+rejects, a step that fails) is marked failed and the others go on; the caller runs those on the FMUs.
+"""
+import numpy as np
+
+from pendubot.batch.components import COMPONENTS, uniform
+from pendubot.cosim.events import TimedEvents
+from pendubot.cosim.master import Master
+from pendubot.cosim.values import implausible, value_problem
+from pendubot.fmi import values as fmi_values
+
+
+class BatchMaster(Master):
+    def __init__(self, scenarios):
+        """scenarios: one per run, all of the first one's structure (checked by Master on the first)."""
+        super().__init__(scenarios[0], warn=lambda message: None)
+        self.scenarios, self.runs = scenarios, len(scenarios)
+        draws = self.scenario.steps + 1   # the noise draws at initialization and after every step
+        self.components = {name: COMPONENTS[inst.description.modelName](inst, self.runs, draws)
+                           for name, inst in self.instances.items()}
+        self.failed = np.zeros(self.runs, dtype=bool)
+        self.run_warnings = [list(self.warnings)] * self.runs
+        self._set_columns()
+        if self.scenario.events:
+            self.manipulators.append(TimedEvents(self.scenario, self.instances))
+
+    def _set_columns(self):
+        """Each component value, one per run (the start value where a run sets none); the values that differ
+        between runs are checked per run as Master checks the first."""
+        inputs = self.warnings[:self.input_warnings]
+        varying = []
+        for name in self.scenario.components:
+            inst, comp = self.instances[name], self.components[name]
+            keys = dict.fromkeys(k for s in self.scenarios for k in s.components[name].values)
+            for key in keys:
+                var = inst.variables[key]
+                cast = fmi_values.cast(var)
+                column = [cast(s.components[name].values.get(key, comp.v[key])) for s in self.scenarios]
+                value = uniform(column)
+                comp.v[key] = value
+                if isinstance(value, np.ndarray):
+                    varying.append((name, key))
+        if not varying:
+            return
+        for r, s in enumerate(self.scenarios):
+            warnings = list(inputs)
+            for name, comp in s.components.items():
+                for key, value in comp.values.items():
+                    var = self.instances[name].variables[key]
+                    if value_problem(var, value):
+                        self.failed[r] = True   # the FMU path refuses it before anything runs
+                    warning = implausible(var, value)
+                    if warning:
+                        warnings.append(f"components.{name}.values.{warning}")
+            self.run_warnings[r] = warnings
+
+    def get_values(self, inst, variables):
+        component = self.components[inst.name]
+        return [component.get(v.name) for v in variables]
+
+    def set_values(self, inst, variables, values):
+        component = self.components[inst.name]
+        for v, value in zip(variables, values):
+            component.set(v.name, value)
+
+    def run(self):
+        """All runs over the whole experiment; self.failed marks those an FMU would have stopped."""
+        sc = self.scenario
+        with np.errstate(all="ignore"):   # a failed run's values may overflow; it is marked, the others go on
+            for component in self.components.values():
+                self.failed |= component.initialize()
+            for obs in self.observers:
+                obs.on_start(self)
+            for k in range(sc.steps):
+                self.step_index, self.time = k, sc.start_s + k * sc.step_s
+                for m in self.manipulators:
+                    m.before_exchange(self)
+                self.exchange(sampled=True)
+                self.notify()
+                for component in self.components.values():
+                    self.failed |= component.step(self.time, sc.step_s)
+                if self.failed.all():
+                    return
+            self.step_index, self.time = sc.steps, sc.start_s + sc.steps * sc.step_s
+            self.exchange(sampled=True)
+            self.notify()
+
+
+class BatchRecorder:
+    """Observer that keeps every recorded variable of every run at every point: data[point, variable, run]."""
+
+    def on_start(self, master):
+        self.names = [f"{inst.name}.{var.name}" for inst, var in master.record]
+        points = master.scenario.steps + 1
+        self.time, self.data, self.count = np.empty(points), np.empty((points, len(self.names), master.runs)), 0
+
+    def on_step(self, master, k, t):
+        self.time[self.count] = t
+        row = self.data[self.count]
+        for j, (inst, var) in enumerate(master.record):
+            row[j] = master.value(inst, var)   # a value shared by all runs is repeated
+        self.count += 1
+
+    def on_end(self, master):
+        pass
+
+    def arrays(self, r):
+        """Run r's time and signals, as the FMU path's Recorder gives them."""
+        n = self.count
+        return self.time[:n], {name: self.data[:n, j, r] for j, name in enumerate(self.names)}

@@ -1,0 +1,45 @@
+"""What each FMU bundles: its adapter, its plain modules and the runtime, as one package named after the model and
+a hash of those files (resources/<model>_<hash8>/). Standard library only, and no pythonfmu: the batch engine reads
+these names in processes that run FMUs (where `import pythonfmu` could find a copy inside an FMU)."""
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from pendubot import ROOT
+
+
+@dataclass(frozen=True)
+class FmuSource:
+    model: str        # model identifier and class name
+    script: str       # path relative to ROOT
+    modules: tuple    # plain modules bundled beside the script, relative to ROOT
+
+
+FMU_SOURCES = (
+    FmuSource("PendubotPlant", "plant_src/pendubot_plant.py", ("plant_src/pendubot_dynamics.py",)),
+    FmuSource("NoiseSource", "controller_src/pendubot_noise_source.py", ("controller_src/pendubot_noise.py",)),
+    FmuSource("KalmanEstimator", "controller_src/pendubot_kalman_estimator.py",
+              ("controller_src/pendubot_kalman.py", "controller_src/pendubot_kalman_defaults.py",
+               "controller_src/pendubot_sums.py")),
+    FmuSource("LqrGain", "controller_src/pendubot_lqr_gain.py",
+              ("controller_src/pendubot_lqr.py", "controller_src/pendubot_sums.py")),
+)
+SOURCES = {source.model: source for source in FMU_SOURCES}
+RUNTIME_SOURCE = "fmu_runtime/guarded_slave.py"   # bundled as runtime.py in each FMU's package
+
+
+def package_files(source):
+    """{file name: bytes} of the package an FMU bundles: its source package's __init__.py, the adapter, its plain
+    modules and the runtime, all as they are in the checkout."""
+    folder = (ROOT / source.script).parent
+    files = {"__init__.py": (folder / "__init__.py").read_bytes(), "runtime.py": (ROOT / RUNTIME_SOURCE).read_bytes()}
+    for path in (source.script, *source.modules):
+        files[Path(path).name] = (ROOT / path).read_bytes()
+    return files
+
+
+def package_name(source, files=None):
+    """The bundled package's name: the model in lower case and the first 8 hex digits of a hash of its files."""
+    files = package_files(source) if files is None else files
+    digest = hashlib.sha256(b"".join(name.encode() + b"\0" + data for name, data in sorted(files.items())))
+    return f"{source.model.lower()}_{digest.hexdigest()[:8]}"
