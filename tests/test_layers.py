@@ -18,6 +18,7 @@ LAYERS = (("fmu_runtime", "plant_src", "controller_src"),
           ("pendubot.cosim",),
           ("pendubot.design",),
           ("pendubot.run",),
+          ("pendubot.batch",),
           ("pendubot.interop", "pendubot.sweep"),
           ("pendubot.cli",))
 EDGES = import_graph.graph()

@@ -185,13 +185,14 @@ stop_s = 0.2
     assert summary[0.0]["failed"] == 1 and summary[0.0]["success_rate"] == 0.0
     assert (tmp_path / "out" / "summary.csv").is_file() and result.files[-1].suffix == ".png"
 
-    # the timeout, on a clock that advances 0.01 s per reading (the runner's Deadline reads it at every point),
-    # so that it does not depend on how fast this machine steps: 0.5 s are over after about 50 steps
+    # the timeout of a run on the FMUs (the batch engine runs a chunk at once, and its executor task has the sum
+    # of the runs' budgets), on a clock that advances 0.01 s per reading (the runner's Deadline reads it at every
+    # point), so that it does not depend on how fast this machine steps: 0.5 s are over after about 50 steps
     clock = itertools.count()
     monkeypatch.setattr(runner._time, "perf_counter", lambda: next(clock) * 0.01)
     slow = 'base = "@S/lqr_nominal.toml"\ntimeout_s = 0.5\n[experiment]\nstop_s = 30.0\n[axes]\n"plant.m1" = [0.1, 0.08]\n'
     result = sw.run_sweep(write_sweep(tmp_path, slow, "slow.toml"), out_dir=tmp_path / "slow", workers=0,
-                          progress=False, plots=False)
+                          progress=False, plots=False, engine="fmu")
     rows = result.table.to_pylist()
     assert [r["error_kind"] for r in rows] == ["timeout", "timeout"]
     assert rows[0]["error"].startswith("timeout: the run took more than 0.5 s") and 30 < rows[0]["steps"] < 100
@@ -221,7 +222,7 @@ def test_pool_survives_a_crashing_and_a_hanging_run(tmp_path):
             '"plant.m2" = [0.07, 0.075, 0.08, 0.085, 0.09]\n')
     executor = sw.LocalPoolExecutor(2, grace_s=0.5)
     result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", executor=executor,
-                          fn=crash_or_hang, progress=False, plots=False)
+                          fn=crash_or_hang, progress=False, plots=False, engine="fmu")   # fn: one run on the FMUs
     rows = result.table.to_pylist()
     assert [r["status"] for r in rows] == ["ok", "failed", "failed", "ok", "ok"]
     assert rows[1]["error_kind"] == "crash" and "also when run alone" in rows[1]["error"]

@@ -94,6 +94,8 @@ def verify(spec, scenario, row, time_, signals):
         fmu_row, result = run_on_fmus(spec, scenario=scenario)
     if result is None:
         return f"differs: the FMU run raised: {fmu_row['error']}"
+    if result.failure == Failure.TIMEOUT:   # a wall-time budget, not a result: nothing to compare
+        return f"not compared: {result.error}"
     difference = first_difference(time_, signals, result.time, result.signals) or cell_difference(row, fmu_row)
     return f"differs: {difference}" if difference else "identical"
 

@@ -163,8 +163,9 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
         raise SweepError(f"the batch engine's results differ from the FMUs' in {len(verdict['differs'])} of the "
                          f"{verdict['checked']} runs of the verification sample ({out / 'verification.json'}): "
                          f"{verdict['differs'][0]}; rerun with --engine fmu, and report it")
-    if verdict["checked"]:
-        log(f"verification: {verdict['checked']} batch-engine runs rerun on the FMUs, identical bit for bit")
+    if verdict["identical"]:
+        log(f"verification: {verdict['identical']} batch-engine runs rerun on the FMUs, identical bit for bit"
+            + (f" ({len(verdict['not_compared'])} not compared)" if verdict["not_compared"] else ""))
     return result
 
 
@@ -175,7 +176,8 @@ def _write_verification(out, table, sample):
     checked = {run_id: verdicts[run_id] for run_id in sample if verdicts.get(run_id)}
     verdict = {"sample": sample, "checked": len(checked),
                "identical": sum(v == "identical" for v in checked.values()),
-               "differs": [f"{run_id}: {v}" for run_id, v in checked.items() if v != "identical"]}
+               "differs": [f"{run_id}: {v}" for run_id, v in checked.items() if v.startswith("differs")],
+               "not_compared": [f"{run_id}: {v}" for run_id, v in checked.items() if v.startswith("not compared")]}
     with replacing(out / "verification.json") as tmp:
         tmp.write_text(json.dumps(verdict, indent=2) + "\n")
     return verdict
