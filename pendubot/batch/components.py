@@ -15,7 +15,7 @@ import numpy as np
 
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_lqr as lqr
-from controller_src import pendubot_noise as noise
+from pendubot.batch.normals import standard_normals
 from pendubot.build.bundle import SOURCES
 from plant_src import pendubot_dynamics as dyn
 
@@ -171,8 +171,8 @@ class BatchNoise(BatchComponent):
         by_seed = {}
         for seed in seeds:   # runs with the same seed have the same draws
             if seed not in by_seed:
-                z = noise.GaussianNoise(seed, self.CHANNELS).standard_normals(self.CHANNELS * self.draws)
-                by_seed[seed] = np.array(z, dtype=np.float64).reshape(self.draws, self.CHANNELS)
+                z = standard_normals(seed, self.CHANNELS * self.draws)   # as GaussianNoise(seed).draw takes them
+                by_seed[seed] = z.reshape(self.draws, self.CHANNELS)
         # z[j, i, r]: the j-th draw of channel i in run r
         self.z = np.ascontiguousarray(np.stack([by_seed[s] for s in seeds], axis=-1))
         self.drawn = 0

@@ -4,7 +4,7 @@ sample: runs also run on the FMUs here, every recorded signal and every cell of 
 import json
 import time
 import warnings as _warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -13,7 +13,7 @@ from pendubot.run.runner import Failure
 from pendubot.sweep.store import ENGINE_COLUMNS, NONDETERMINISTIC_COLUMNS
 from pendubot.sweep.worker import _RUN_LOCK, run_on_fmus, run_row, run_spec, sweep_scenario, timing
 
-DEFAULT_CHUNK = 250   # runs per batch: runs/s levels off above ~100 (benchmarks/batch_engine.py), memory grows
+DEFAULT_CHUNK = 1000   # runs per batch: runs/s levels off near 1000 (benchmarks/batch_engine.py); memory grows with it
 
 
 @dataclass
@@ -59,7 +59,7 @@ def run_chunk(chunk):
     t0, cpu0 = time.perf_counter(), time.process_time()
     try:
         with _RUN_LOCK:
-            scenarios = [sweep_scenario(spec) for spec in chunk.specs]
+            scenarios = chunk_scenarios(chunk.specs)
             master, recorder = BatchMaster(scenarios), BatchRecorder()
             master.observers.append(recorder)
             master.run()
@@ -86,6 +86,27 @@ def run_chunk(chunk):
         if row["engine"] == "batch":
             row.update(timing(t0, cpu0, share))
     return rows
+
+
+def chunk_scenarios(specs):
+    """sweep_scenario(spec) of each spec. The runs of a chunk share base, design and stop time: the first is built
+    from its file, and a run that sets the same keys in the same order is the first with its values put in their
+    places (what the file and its overrides give: overrides only replace values), the others from the file too."""
+    first = sweep_scenario(specs[0])
+    keys = list(specs[0].overrides)
+    scenarios = [first]
+    for spec in specs[1:]:
+        if list(spec.overrides) != keys:
+            scenarios.append(sweep_scenario(spec))
+            continue
+        components = dict(first.components)
+        for key, value in spec.overrides.items():
+            name, _, var = key.partition(".")
+            if components[name] is first.components[name]:
+                components[name] = replace(components[name], values=dict(components[name].values))
+            components[name].values[var] = value
+        scenarios.append(replace(first, components=components))
+    return scenarios
 
 
 def verify(spec, scenario, row, time_, signals):
