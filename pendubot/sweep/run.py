@@ -143,7 +143,11 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
         tasks = make_chunks(batch, chunk_size or DEFAULT_CHUNK, set(sweep.seed_targets)) + [
             s for s in todo if engines[s.base][0] == "fmu"]
         bar = SweepProgress(sweep.path.stem, len(specs), already=skipped, enabled=progress)
+        started = time.perf_counter()
         _execute(executor, tasks, partial(run_task, fmu=fn), out, bar, log, skipped)
+        if todo:
+            took = time.perf_counter() - started
+            log(f"ran {len(todo)} runs in {took:.1f} s ({len(todo) / took:.0f} runs/s)")
         table = consolidate(out, sweep, specs)
         verdict = _write_verification(out, table, sample)
         summary = summarize(table, sweep)
