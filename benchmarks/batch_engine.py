@@ -42,10 +42,10 @@ def chunk_sizes(path, sizes, fmu_runs=20):
     sweep = sw.load_sweep(path)
     specs = sw.expand(sweep)
     sw.check_runs(sweep, specs)
-    run_chunk(make_chunks(specs[:10], 10)[0])   # warm-up: imports, the judges, the FMUs' descriptions
+    run_chunk(make_chunks(specs[:10], 10, {"noise.seed"})[0])   # warm-up: imports, the judges, the FMUs' descriptions
     print("chunk size   CPU ms/run   runs/s (one process)")
     for size in sizes:
-        chunk = make_chunks(specs[:size], size)[0]
+        chunk = make_chunks(specs[:size], size, {"noise.seed"})[0]
         c0 = time.process_time()
         rows = run_chunk(chunk)
         cpu = (time.process_time() - c0) / size
@@ -53,7 +53,7 @@ def chunk_sizes(path, sizes, fmu_runs=20):
     c0 = time.process_time()
     fmu_rows = [sw.run_spec(spec) for spec in specs[:fmu_runs]]
     fmu_cpu = (time.process_time() - c0) / fmu_runs
-    batch_rows = run_chunk(make_chunks(specs[:fmu_runs], fmu_runs)[0])
+    batch_rows = run_chunk(make_chunks(specs[:fmu_runs], fmu_runs, {"noise.seed"})[0])
     differ = [cell_difference(a, b) for a, b in zip(batch_rows, fmu_rows)]
     print(f"FMU path: {fmu_cpu * 1e3:.1f} CPU ms/run ({fmu_runs} runs); the batch engine's rows of those runs equal "
           f"the FMUs' in every cell: {all(d is None for d in differ)}")

@@ -90,6 +90,7 @@ class DiscreteKalmanFilter:
         self.M_steady = M
         self.gain_mode = gain_mode
         self.x = list(x0)   # x(k|k-1): floats, or arrays across runs in the batch engine (the rest stays floats)
+        self._pending = 0   # time updates of P not yet made (steady gain: P is computed only when asked for)
         self.P = [list(map(float, r)) for r in P0]  # P(k|k-1)
 
     def gain(self):
@@ -97,7 +98,7 @@ class DiscreteKalmanFilter:
         if self.gain_mode == "steady":
             return self.M_steady
         if self._gain is None:  # computed once per P
-            PCt = matmul(self.P, transpose(self.C))
+            PCt = matmul(self._P, transpose(self.C))
             S = matadd(matmul(self.C, PCt), self.Rn)
             self._gain = matmul(PCt, inverse_2x2(S))
         return self._gain
@@ -115,15 +116,28 @@ class DiscreteKalmanFilter:
 
     @property
     def P(self):
+        """P(k|k-1). With the steady gain the estimate never needs P, so step() only counts the time updates and
+        they are made here, when P is asked for (the same operations in the same order: the same bits)."""
+        while self._pending:
+            self._pending -= 1
+            self._time_update()
         return self._P
 
     @P.setter
     def P(self, value):
         self._P = value
+        self._pending = 0
         self._gain = self._posterior = None  # both follow from P (and the model)
+
+    def _time_update(self):
+        """P(k+1|k) = Ad P(k|k) Ad' + Qn."""
+        P_post = self._posterior_covariance()
+        self._P = matadd(matmul(matmul(self.Ad, P_post), transpose(self.Ad)), self.Qn)
+        self._gain = self._posterior = None
 
     def set_model(self, Ad, Bd, Qn, Rn, M):
         """Take up changed model matrices, noise covariances or steady gain (tunable during a run)."""
+        self.P   # the time updates so far were made with the model until now
         self.Ad, self.Bd, self.Qn, self.Rn, self.M_steady = Ad, Bd, Qn, Rn, M
         self._gain = self._posterior = None
 
@@ -133,7 +147,7 @@ class DiscreteKalmanFilter:
         if self._posterior is None:
             M = self.gain()
             I_MC = matadd(identity(4), [[-v for v in row] for row in matmul(M, self.C)])
-            self._posterior = matadd(matmul(matmul(I_MC, self.P), transpose(I_MC)),
+            self._posterior = matadd(matmul(matmul(I_MC, self._P), transpose(I_MC)),
                                      matmul(matmul(M, self.Rn), transpose(M)))
         return self._posterior
 
@@ -144,14 +158,28 @@ class DiscreteKalmanFilter:
         Neither depends on the measurement y_k: the covariance recursion is driven by Qn, Rn and the gains only.
         With the steady gain it is the covariance under the model (Qn, Rn), not a re-designed optimum.
         """
-        return [list(r) for r in (self._posterior_covariance() if form == "filter" else self.P)]
+        P = self.P   # makes the pending time updates
+        return [list(r) for r in (self._posterior_covariance() if form == "filter" else P)]
 
     def step(self, y, u):
         """Use y_k and u_k, advance to x(k+1|k), P(k+1|k)."""
         x_post = self.a_posteriori(y)
-        P_post = self._posterior_covariance()
         self.x = [dot(row, x_post) + b[0] * u for row, b in zip(self.Ad, self.Bd)]
-        self.P = matadd(matmul(matmul(self.Ad, P_post), transpose(self.Ad)), self.Qn)
+        if self.gain_mode == "steady":
+            self._pending += 1   # P is not needed for the estimate: made when asked for (property P)
+        else:
+            self._time_update()
+
+    def snapshot(self):
+        """What step() changes, to undo it (restore); cheaper than get_state: nothing is copied or computed."""
+        return self.x, self._P, self._pending, self._gain, self._posterior
+
+    def restore(self, snapshot):
+        self.x, self._P, self._pending, self._gain, self._posterior = snapshot
+
+    def covariance_is_current(self):
+        """False while time updates of P are pending (steady gain, P not asked for since)."""
+        return self._pending == 0
 
     def get_state(self):
         return {"x": list(self.x), "P": [list(r) for r in self.P]}

@@ -146,11 +146,13 @@ class KalmanEstimator(Fmi2Slave):
         return nonfinite_inputs(self, ("y1", "y2", "u"))
 
     def advance(self, t, h):
-        before = self._filter.get_state()
-        self._filter.step(self._measurement(), self.u)
-        after = self._filter.get_state()
-        if not all(math.isfinite(v) for v in after["x"] + [p for row in after["P"] for p in row]):
-            self._filter.set_state(before)  # the step is refused: keep the last good estimate and covariance
+        f = self._filter
+        before = f.snapshot()
+        f.step(self._measurement(), self.u)
+        # with the steady gain the covariance is made only when read (var_* outputs, FMU state): checked then
+        covariance = [p for row in f.P for p in row] if f.covariance_is_current() else []
+        if not all(math.isfinite(v) for v in f.x + covariance):
+            f.restore(before)  # the step is refused: keep the last good estimate and covariance
             raise ArithmeticError("the estimate or its covariance became non-finite; check Ad, Bd, Qn, M and u")
         # the caches are keyed on the communication point, which does not move when h is below the spacing of
         # doubles at t (e.g. t = 1e16): drop them whenever the filter advances

@@ -238,8 +238,9 @@ class BatchKalman(BatchComponent):
         bad = nonfinite(v["y1"], v["y2"], v["u"])
         self.filter.step([v["y1"] - v["q1_op"], v["y2"] - v["q2_op"]], v["u"])
         self.estimate = None
-        covariance = [p for row in self.filter.P for p in row]
-        return bad | nonfinite(*self.filter.x) | (not all(math.isfinite(p) for p in covariance))
+        f = self.filter   # as the FMU: the covariance is checked when it is current (see its advance)
+        covariance = [p for row in f.P for p in row] if f.covariance_is_current() else []
+        return bad | nonfinite(*f.x) | (not all(math.isfinite(p) for p in covariance))
 
 
 class BatchLqr(BatchComponent):

@@ -2,6 +2,7 @@
 ScenarioErrors, variables looked up with a "did you mean", the ModelStructure dependencies, and one extraction per
 FMU file and process (and one read of its model description)."""
 import atexit
+from contextlib import contextmanager
 import difflib
 import shutil
 import tempfile
@@ -9,7 +10,8 @@ import tempfile
 from fmpy import extract, read_model_description
 
 from pendubot.cosim.scenario import ScenarioError
-from pendubot.fmi.instance import FmuInstance
+from pendubot.fmi import logger
+from pendubot.fmi.instance import FmuInstance, Status
 
 
 class Instance(FmuInstance):
@@ -31,6 +33,13 @@ class Instance(FmuInstance):
 
     def instantiate(self):
         self.unzip_dir = extracted(self.path)
+        key = (_file_key(self.path), self.name)
+        idle = _POOL.idle.get(key)
+        if _POOL.enabled and idle:   # an instance of this FMU and name, reset after its last run
+            self.slave, self.log_name = idle.pop()
+            logger.rebind(self.log_name, self._log)
+            return
+        _POOL.evict_name(self.name)   # a pooled instance must not hold this name (messages carry it)
         super().instantiate(self.unzip_dir)
 
     def variable(self, var_name, scenario=None, key=()):
@@ -59,10 +68,66 @@ class Instance(FmuInstance):
         return set().union(*self.output_dependencies().values()) if self.description.outputs else set()
 
     def free(self):
+        if _POOL.enabled and self._reset():
+            _POOL.idle.setdefault((_file_key(self.path), self.name), []).append((self.slave, self.log_name))
+            logger.rebind(self.log_name, None)
+            self.slave = None
+            return
         try:
             super().free()
         except Exception:   # freeing runs in the master's finally: it must not hide the run's own error
             pass
+
+    def _reset(self):
+        """fmi2Reset of an instance whose run logged no problem: True when it is back as instantiated."""
+        if self.slave is None or self.fatal or any(s != "ok" and s != "warning" for s, _ in self.messages):
+            return False
+        try:
+            return self.slave.reset() == Status.OK
+        except Exception:
+            return False
+
+
+class _Pool:
+    """Instances kept for the next run in this process (`reusing()`): fmi2Reset costs about a tenth of
+    fmi2FreeInstance and fmi2Instantiate for our pythonfmu FMUs. Keyed by FMU file and instance name, so that a
+    reused instance logs under the name a fresh one would have."""
+
+    def __init__(self):
+        self.enabled, self.idle = False, {}
+
+    def evict_name(self, name):
+        for key in [k for k in self.idle if k[1] == name]:
+            for slave, log_name in self.idle.pop(key):
+                _free_quietly(slave, log_name)
+
+    def clear(self):
+        for key in list(self.idle):
+            for slave, log_name in self.idle.pop(key):
+                _free_quietly(slave, log_name)
+
+
+def _free_quietly(slave, log_name):
+    try:
+        slave.freeInstance()
+    except Exception:
+        pass
+    logger.release(log_name)
+
+
+_POOL = _Pool()
+atexit.register(_POOL.clear)
+
+
+@contextmanager
+def reusing():
+    """Within this block, Instances are reset and kept after a run instead of freed, and the next run of the same
+    FMU and component name takes one (a sweep worker runs many runs one after the other)."""
+    before, _POOL.enabled = _POOL.enabled, True
+    try:
+        yield
+    finally:
+        _POOL.enabled = before
 
 
 _EXTRACTED = {}     # file key -> folder, one per FMU file and process

@@ -45,5 +45,10 @@ def register(name, sink):
     return unique
 
 
+def rebind(name, sink):
+    """Send a reserved name's messages to another sink (None: drop them), e.g. for an instance that is reused."""
+    _sinks[name] = sink if sink is not None else (lambda status, message: None)
+
+
 def release(name):
     _sinks.pop(name, None)

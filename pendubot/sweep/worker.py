@@ -8,6 +8,7 @@ import time
 import warnings as _warnings
 from dataclasses import replace
 
+from pendubot.cosim.instances import reusing
 from pendubot.cosim.scenario import ScenarioError, scenario_from_file
 from pendubot.cosim.toml_file import TomlFile
 from pendubot.run.metrics import metric_variables
@@ -86,7 +87,9 @@ def run_on_fmus(spec, observers=(), scenario=None):
         scenario = sweep_scenario(spec) if scenario is None else scenario
         with _warnings.catch_warnings():   # numpy on a run that failed at its first step: empty means
             _warnings.filterwarnings("ignore", category=RuntimeWarning)   # and overflow in a diverged run's metrics
-            result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s, observers=observers)
+            with reusing():   # the FMU instances of the last run, reset, instead of new ones
+                result = run_scenario(scenario, warn=warnings.append, deadline_s=spec.timeout_s,
+                                      observers=observers)
         failure, error, metrics, steps = result.failure, result.error, result.metrics, len(result.time)
         if spec.timeseries:
             series = {"time": result.time, **result.signals}
