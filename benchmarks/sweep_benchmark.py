@@ -10,7 +10,8 @@
 3. Sweep throughput, runs per second: a Monte Carlo sweep of the LQG scenario (noise seeds) with 1 and 2 local
    workers and a Dask LocalCluster of 2 workers: end to end (pool start-up included) and steady state (after the
    first run of every worker). Target: 2 workers at least 1.8 times faster than 1.
-4. A 1000-run Monte Carlo sweep of the LQG scenario with 2 local workers, end to end. Target: 40 s or less.
+4. A 1000-run Monte Carlo sweep of the LQG scenario on the FMUs (--engine fmu) with 2 local workers, end to end.
+   Target: 40 s or less. (On the batch engine, the default: benchmarks/batch_engine.py.)
 5. Peak memory (max RSS) per worker process. Target: 200 MB or less.
 
     .venv/bin/python benchmarks/sweep_benchmark.py [--repeats 5] [--throughput-runs 40] [--mc-runs 1000]
@@ -200,7 +201,7 @@ def throughput(executor, runs, folder):
 def mc_sweep(runs, folder):
     path = _mc_sweep_file(folder, runs, "lqg_mc_big.toml")
     result = sw.run_sweep(path, out_dir=Path(folder) / "mc_out", workers=2, progress=sys.stderr.isatty(),
-                          log=lambda m: None)
+                          log=lambda m: None, engine="fmu")   # the FMU path; the batch engine: batch_engine.py
     t = result.table
     ok = sum(s == "ok" for s in t.column("status").to_pylist())
     return {"runs": runs, "wall_s": result.wall_s, "runs_per_s": runs / result.wall_s, "ok": ok,

@@ -77,11 +77,7 @@ class BatchMaster(Master):
             for obs in self.observers:
                 obs.on_start(self)
             for k in range(sc.steps):
-                self.step_index, self.time = k, sc.start_s + k * sc.step_s
-                for m in self.manipulators:
-                    m.before_exchange(self)
-                self.exchange(sampled=True)
-                self.notify()
+                self.begin_point(k)
                 for component in self.components.values():
                     self.failed |= component.step(self.time, sc.step_s)
                 if self.failed.all():

@@ -184,14 +184,9 @@ class Master:
             for obs in self.observers:
                 obs.on_start(self)
             for k in range(sc.steps):
-                self.step_index, self.time = k, sc.start_s + k * sc.step_s
-                for m in self.manipulators:
-                    m.before_exchange(self)
-                if sc.mode == "sampled-data" or k == 0:
-                    # jacobi, k = 0: one Jacobi exchange of the values after exitInitializationMode (as libcosim),
-                    # so the first step has the same one-step delay per connection as every other step
-                    self.exchange(sampled=sc.mode == "sampled-data")
-                self.notify()
+                # jacobi, k = 0: one Jacobi exchange of the values after exitInitializationMode (as libcosim),
+                # so the first step has the same one-step delay per connection as every other step
+                self.begin_point(k, exchange=sc.mode == "sampled-data" or k == 0)
                 for inst in self.instances.values():
                     self.call(inst, "doStep", inst.slave.doStep, self.time, sc.step_s)
                 if sc.mode == "jacobi":
@@ -214,6 +209,16 @@ class Master:
                 inst.free()
         if end_errors and completed:
             raise end_errors[0]
+
+    def begin_point(self, k, exchange=True):
+        """Communication point k: its time, the manipulators, the exchange (if due) and the observers."""
+        sc = self.scenario
+        self.step_index, self.time = k, sc.start_s + k * sc.step_s
+        for m in self.manipulators:
+            m.before_exchange(self)
+        if exchange:
+            self.exchange(sampled=sc.mode == "sampled-data")
+        self.notify()
 
     def notify(self):
         for obs in self.observers:
