@@ -91,7 +91,7 @@ class DiscreteKalmanFilter:
         self.gain_mode = gain_mode
         self.x = list(x0)   # x(k|k-1): floats, or arrays across runs in the batch engine (the rest stays floats)
         self._pending = 0   # time updates of P not yet made (steady gain: P is computed only when asked for)
-        self.P = [list(map(float, r)) for r in P0]  # P(k|k-1)
+        self.P = [list(r) for r in P0]  # P(k|k-1)
 
     def gain(self):
         """M_k for the current a-priori covariance (4x2)."""

@@ -44,6 +44,9 @@ def run_batch(runs):
     ("lqr_noisy.toml", [{"noise.seed": s, "plant.m2": m} for s, m in [(5, 0.08), (6, 0.07), (7, 0.09)]]),
     ("lqr_nominal.toml", [{"plant.q1_0": 1.5707963267948966 + d} for d in (0.0, 0.01, -0.02)]),
     ("lqg_torque_disturbance.toml", [{"noise.seed": s} for s in (1, 2, 3)]),   # [[events]]: an added torque
+    # the filter's matrices differ between runs, with the time-varying gain (the covariance made at every step)
+    ("lqg.toml", [{"noise.seed": s, "kalman.gain_mode": 1, "kalman.Rn_11": r} for s, r in [(1, 1e-3), (2, 3e-3)]]),
+    ("lqg.toml", [{"noise.seed": 3, "kalman.M_11": m} for m in (0.002, 0.004)]),
 ])
 def test_every_signal_of_every_run_is_the_fmus_to_the_bit(name, settings):
     runs = scenarios(name, settings)

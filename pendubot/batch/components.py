@@ -6,7 +6,8 @@ class judges each distinct set of values (`Judge`).
 
 A component's step returns the runs whose step the FMU would refuse (a non-finite input or result): the batch
 master marks them failed and the others go on."""
-import math
+import atexit
+import shutil
 import tempfile
 from importlib import import_module
 from pathlib import Path
@@ -47,8 +48,9 @@ class Judge:
     def __init__(self, model):
         source = SOURCES[model]
         module = import_module(Path(source.script).with_suffix("").as_posix().replace("/", "."))
-        if Judge._resources is None:
+        if Judge._resources is None:   # the adapters want a resources folder; they put nothing in it
             Judge._resources = tempfile.mkdtemp(prefix="pendubot_judge_")
+            atexit.register(shutil.rmtree, Judge._resources, True)
         self.slave = getattr(module, model)(instance_name=f"batch-judge-{model}", resources=Judge._resources)
         self.cache = {}
 
@@ -65,7 +67,6 @@ class BatchComponent:
     """Values of one FMU's inputs and parameters across `runs` runs, and its outputs computed from them."""
 
     model = None
-    per_run_integers = ()   # Integer parameters that may differ between the runs of one batch
 
     def __init__(self, instance, runs, draws):
         self.instance, self.runs, self.draws = instance, runs, draws
@@ -162,7 +163,6 @@ class BatchPlant(BatchComponent):
 
 class BatchNoise(BatchComponent):
     model = "NoiseSource"
-    per_run_integers = ("seed",)
     CHANNELS = 4
 
     def start(self):
@@ -201,10 +201,7 @@ class BatchKalman(BatchComponent):
     def matrix(self, key):
         rows, cols = self.MATRICES[key]
         names = [[f"{key}_{i + 1}{j + 1}" if cols > 1 else f"{key}_{i + 1}" for j in range(cols)] for i in range(rows)]
-        values = [[self.v[n] for n in row] for row in names]
-        if any(isinstance(x, np.ndarray) for row in values for x in row):
-            raise ValueError(f"{self.instance.name}.{key} differs between the runs of one batch; group runs by it")
-        return values
+        return [[self.v[n] for n in row] for row in names]   # entries may differ between runs (arrays)
 
     def start(self):
         v = self.v
@@ -240,7 +237,7 @@ class BatchKalman(BatchComponent):
         self.estimate = None
         f = self.filter   # as the FMU: the covariance is checked when it is current (see its advance)
         covariance = [p for row in f.P for p in row] if f.covariance_is_current() else []
-        return bad | nonfinite(*f.x) | (not all(math.isfinite(p) for p in covariance))
+        return bad | nonfinite(*f.x, *covariance)
 
 
 class BatchLqr(BatchComponent):
