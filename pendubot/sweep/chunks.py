@@ -72,14 +72,18 @@ def run_chunk(chunk):
         _warnings.filterwarnings("ignore", category=RuntimeWarning)
         for r, (spec, scenario) in enumerate(zip(chunk.specs, scenarios)):
             if master.failed[r]:   # the FMUs would stop it: their row, with their error text
-                rows.append(run_spec(spec))
+                row = run_spec(spec)
+                if spec.verify:   # in the sample: the FMUs must have stopped it too
+                    row["verified"] = "identical" if row["status"] == "failed" else (
+                        "differs: the batch engine found a failure, the FMUs ran it to the end")
+                rows.append(row)
                 continue
             time_, signals = recorder.arrays(r)
             metrics = compute_metrics(scenario, time_, signals)
             series = {"time": time_.copy(), **{k: v.copy() for k, v in signals.items()}} if spec.timeseries else None
             warnings = [f"warning: {w}" for w in master.run_warnings[r]]
             row = run_row(spec, Failure.NONE, "", metrics, len(time_), warnings, series, engine="batch")
-            if getattr(spec, "verify", False):
+            if spec.verify:
                 row["verified"] = verify(spec, scenario, row, time_, signals)
             rows.append(row)
     for row in rows:
