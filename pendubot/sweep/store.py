@@ -115,8 +115,10 @@ def consolidate(out_dir, sweep, specs):
     for spec in specs:
         row = rows.get(spec.run_id)
         if row is not None:
-            row = {k: v for k, v in row.items() if not (k.startswith("axis.") or k.startswith("set.")
-                                                         or k.startswith("design."))}
+            # None: a column this run does not have, padded in by the part file it was read from (whose column
+            # order follows the order the runs finished in); dropped, so the table's columns are in run order
+            row = {k: v for k, v in row.items() if v is not None and not (
+                k.startswith("axis.") or k.startswith("set.") or k.startswith("design."))}
             row.update(spec.inputs())
             ordered.append(row)
     meta = {"pendubot.sweep": json.dumps(sweep.meta()), "pendubot.runs_total": str(len(specs)),
