@@ -43,7 +43,7 @@ def run_batch(runs):
     ("lqg.toml", [{"noise.seed": s, "plant.m1": m} for s, m in [(1, 0.1), (2, 0.11), (3, 0.085), (4, 0.1)]]),
     ("lqr_noisy.toml", [{"noise.seed": s, "plant.m2": m} for s, m in [(5, 0.08), (6, 0.07), (7, 0.09)]]),
     ("lqr_nominal.toml", [{"plant.q1_0": 1.5707963267948966 + d} for d in (0.0, 0.01, -0.02)]),
-    ("lqg_torque_disturbance.toml", [{"noise.seed": s} for s in (1, 2, 3)]),   # [[events]]: an added torque
+    ("lqg_torque_disturbance.toml", [{"noise.seed": s} for s in (1, 2, 3)]),   # a second noise source on tau
     # the filter's matrices differ between runs, with the time-varying gain (the covariance made at every step)
     ("lqg.toml", [{"noise.seed": s, "kalman.gain_mode": 1, "kalman.Rn_11": r} for s, r in [(1, 1e-3), (2, 3e-3)]]),
     ("lqg.toml", [{"noise.seed": 3, "kalman.M_11": m} for m in (0.002, 0.004)]),
@@ -59,6 +59,50 @@ def test_every_signal_of_every_run_is_the_fmus_to_the_bit(name, settings):
         assert first_difference(time, signals, fmu.time, fmu.signals) is None, (name, settings[r])
     # the runs really differ (a batch that repeated run 0 would pass the loop above only for run 0)
     assert len({recorder.arrays(r)[1]["plant.q1"][-1] for r in range(len(runs))}) == len(runs)
+
+
+EVENTS = """
+[[events]]
+at_s = 0.5
+variable = "noise.variance1"
+value = 0.002
+[[events]]
+at_s = 0.6
+until_s = 0.8
+variable = "plant.tau"
+add = 0.05
+[[events]]
+at_s = 0.7
+variable = "plant.m2"
+value = 0.09
+[[events]]
+at_s = 0.8
+variable = "lqr.K1"
+value = -65.0
+[[events]]
+at_s = 0.9
+variable = "kalman.M_11"
+value = 0.01
+"""
+
+
+def test_events_set_and_add_as_on_the_fmus(tmp_path):
+    """Every kind of [[events]]: a noise variance, a plant mass, a gain and a filter gain set during the run (each
+    component takes it up at its next doStep), and a torque added on a connected input for 0.2 s."""
+    text = (SCENARIOS / "lqg.toml").read_text().replace('"../fmus/', f'"{FMU_DIR}/') + EVENTS
+    (tmp_path / "events.toml").write_text(text)
+    base = load_scenario(tmp_path / "events.toml")
+    designed = designed_values(base)
+    runs = [with_metric_record(replace(load_scenario(tmp_path / "events.toml", {"noise.seed": s})
+                                       .with_designed(designed), stop_s=1.5)) for s in (1, 2)]
+    assert len(runs[0].events) == 5 and unsupported(runs[0]) is None
+    master, recorder = run_batch(runs)
+    assert not master.failed.any()
+    for r, scenario in enumerate(runs):
+        fmu = run_scenario(scenario, warn=lambda message: None)
+        assert first_difference(*recorder.arrays(r), fmu.time, fmu.signals) is None
+    without = run_scenario(replace(runs[0], events=[]), warn=lambda message: None)
+    assert without.signals["plant.q1"][-1] != recorder.arrays(0)[1]["plant.q1"][-1]   # the events changed the run
 
 
 def test_a_run_the_fmus_would_stop_is_marked_and_the_others_go_on():

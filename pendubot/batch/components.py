@@ -135,18 +135,27 @@ class BatchComponent:
 class BatchPlant(BatchComponent):
     model = "PendubotPlant"
     STATE = ("q1", "q2", "qd1", "qd2")
+    PHYSICAL = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1", "b2")
 
     def start(self):
         self.s = tuple(np.broadcast_to(np.asarray(self.v[f"{n}_0"], dtype=np.float64), (self.runs,)).copy()
                        for n in self.STATE)
-        self.retune()
+        self._p = None
 
-    def retune(self):
-        names = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1", "b2")
-        runs = range(self.runs) if any(isinstance(self.v[n], np.ndarray) for n in names) else [0]
-        per_run = [dyn.PendubotParameters(*(values[n] for n in names)) for values in map(self.run_values, runs)]
-        # the lumped constants of each run, computed on floats as the FMU computes them, then put side by side
-        self.p = _side_by_side(per_run, ("beta1", "beta2", "beta3", "beta4", "beta5", "g", "b1", "b2"))
+    def set(self, name, value):
+        super().set(name, value)
+        if name in self.PHYSICAL:
+            self._p = None   # the FMU reads its parameters whenever it computes (energy at once, motion at doStep)
+
+    @property
+    def p(self):
+        """The lumped constants of each run, computed on floats as the FMU computes them, then put side by side."""
+        if self._p is None:
+            names = self.PHYSICAL
+            runs = range(self.runs) if any(isinstance(self.v[n], np.ndarray) for n in names) else [0]
+            per_run = [dyn.PendubotParameters(*(values[n] for n in names)) for values in map(self.run_values, runs)]
+            self._p = _side_by_side(per_run, ("beta1", "beta2", "beta3", "beta4", "beta5", "g", "b1", "b2"))
+        return self._p
 
     def output(self, name):
         if name == "energy":
