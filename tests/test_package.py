@@ -62,3 +62,16 @@ def test_an_installed_pendubot_lists_and_runs_the_shipped_scenarios_from_any_fol
     run = _installed_pendubot(site, ["run", str(scenario), "--out", "out"], tmp_path)
     assert run.returncode == 0, run.stderr[-3000:]
     assert (tmp_path / "out" / "metrics.json").is_file() and (tmp_path / "out" / "timeseries.csv").is_file()
+
+
+def test_an_installed_pendubot_runs_a_sweep_on_the_batch_engine(installed, tmp_path):
+    """The installed package has the batch engine, and its FMUs are the ones built from its own sources (the
+    engine checks the bundled package's hash), so --engine batch is accepted and verifies against the FMUs."""
+    site = installed[1]
+    base = site / "pendubot" / "data" / "scenarios" / "lqg.toml"
+    (tmp_path / "mc.toml").write_text(f'base = "{base}"\nseed = 3\n[experiment]\nstop_s = 0.5\n'
+                                      '[monte_carlo]\nruns = 4\nseeds = ["noise.seed"]\n')
+    run = _installed_pendubot(site, ["sweep", "mc.toml", "--engine", "batch", "--workers", "0", "--no-plots",
+                                     "--out", "out"], tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "lqg: batch engine" in run.stdout and "3 batch-engine runs rerun on the FMUs, identical" in run.stdout
