@@ -2,7 +2,6 @@
 here declares the variables, in the same order, that its built FMU's modelDescription.xml lists.
 Reference: fmus/*.fmu, read with fmpy."""
 import importlib
-from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
@@ -13,7 +12,7 @@ from pendubot.build.fmus import FMU_SOURCES
 
 @pytest.mark.parametrize("source", FMU_SOURCES, ids=lambda s: s.model)
 def test_adapter_imports_as_it_is_and_declares_the_fmus_variables(source, tmp_path):
-    module = importlib.import_module(Path(source.script).with_suffix("").as_posix().replace("/", "."))
+    module = importlib.import_module(source.adapter_module)
     slave = getattr(module, source.model)(instance_name="checkout", resources=str(tmp_path))
     declared = [v.name for v in slave.vars.values()]
     built = [v.name for v in read_model_description(str(FMU_DIR / f"{source.model}.fmu")).modelVariables]

@@ -16,14 +16,12 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from pendubot.sweep.store import ENGINE_COLUMNS, NONDETERMINISTIC_COLUMNS  # noqa: E402
-
-SKIPPED = NONDETERMINISTIC_COLUMNS + ENGINE_COLUMNS
+from pendubot.sweep.store import NOT_COMPARED  # noqa: E402
 
 
 def rows(folder):
     table = pq.read_table(Path(folder) / "results.parquet")
-    return {r["run_id"]: {k: v for k, v in r.items() if k not in SKIPPED} for r in table.to_pylist()}
+    return {r["run_id"]: {k: v for k, v in r.items() if k not in NOT_COMPARED} for r in table.to_pylist()}
 
 
 def same(a, b):

@@ -10,7 +10,6 @@ import atexit
 import shutil
 import tempfile
 from importlib import import_module
-from pathlib import Path
 
 import numpy as np
 
@@ -47,7 +46,7 @@ class Judge:
 
     def __init__(self, model):
         source = SOURCES[model]
-        module = import_module(Path(source.script).with_suffix("").as_posix().replace("/", "."))
+        module = import_module(source.adapter_module)
         if Judge._resources is None:   # the adapters want a resources folder; they put nothing in it
             Judge._resources = tempfile.mkdtemp(prefix="pendubot_judge_")
             atexit.register(shutil.rmtree, Judge._resources, True)
@@ -221,6 +220,11 @@ class BatchKalman(BatchComponent):
         self.form = kf.FORMS[self.integer("form")]
         self.estimate = None
 
+    def measurement(self):
+        """y in deviation coordinates, as the FMU's _measurement."""
+        v = self.v
+        return [v["y1"] - v["q1_op"], v["y2"] - v["q2_op"]]
+
     def retune(self):
         self.filter.set_model(*(self.matrix(k) for k in ("Ad", "Bd", "Qn", "Rn", "M")))
         self.estimate = None
@@ -235,14 +239,14 @@ class BatchKalman(BatchComponent):
             return P[self.STATE.index(name[4:])][self.STATE.index(name[4:])]
         if self.estimate is None:
             v = self.v
-            x = self.filter.estimate([v["y1"] - v["q1_op"], v["y2"] - v["q2_op"]], self.form)
+            x = self.filter.estimate(self.measurement(), self.form)
             self.estimate = (x[0] + v["q1_op"], x[1], x[2] + v["q2_op"], x[3])
         return self.estimate[self.STATE.index(name)]
 
     def advance(self, t, h):
         v = self.v
         bad = nonfinite(v["y1"], v["y2"], v["u"])
-        self.filter.step([v["y1"] - v["q1_op"], v["y2"] - v["q2_op"]], v["u"])
+        self.filter.step(self.measurement(), v["u"])
         self.estimate = None
         f = self.filter   # as the FMU: the covariance is checked when it is current (see its advance)
         covariance = [p for row in f.P for p in row] if f.covariance_is_current() else []

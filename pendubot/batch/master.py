@@ -33,7 +33,7 @@ class BatchMaster(Master):
         """Each component value, one per run (the start value where a run sets none); the values that differ
         between runs are checked per run as Master checks the first."""
         inputs = self.warnings[:self.input_warnings]
-        varying = []
+        varying = False
         for name in self.scenario.components:
             inst, comp = self.instances[name], self.components[name]
             keys = dict.fromkeys(k for s in self.scenarios for k in s.components[name].values)
@@ -41,10 +41,8 @@ class BatchMaster(Master):
                 var = inst.variables[key]
                 cast = fmi_values.cast(var)
                 column = [cast(s.components[name].values.get(key, comp.v[key])) for s in self.scenarios]
-                value = uniform(column)
-                comp.v[key] = value
-                if isinstance(value, np.ndarray):
-                    varying.append((name, key))
+                comp.v[key] = uniform(column)
+                varying = varying or isinstance(comp.v[key], np.ndarray)
         if not varying:
             return
         for r, s in enumerate(self.scenarios):
@@ -82,9 +80,7 @@ class BatchMaster(Master):
                     self.failed |= component.step(self.time, sc.step_s)
                 if self.failed.all():
                     return
-            self.step_index, self.time = sc.steps, sc.start_s + sc.steps * sc.step_s
-            self.exchange(sampled=True)
-            self.notify()
+            self.end_point()
 
 
 class BatchRecorder:

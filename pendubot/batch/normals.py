@@ -3,8 +3,8 @@
 The FMU calls random.Random(seed).gauss(0.0, 1.0) once per channel and draw (controller_src/pendubot_noise.py).
 Here the same Mersenne Twister state goes into numpy's MT19937, whose random_sample gives the same doubles as
 random(), and gauss's Box-Muller pair (Lib/random.py, the same on Python 3.11 to 3.13) is applied elementwise:
-x = 2 pi u1, r = sqrt(-2 log(1 - u2)), then r cos x and r sin x, each as 0.0 + z * 1.0. About 10 times faster than
-the generator's own loop. Once per process it is checked against that loop for several seeds (every bit); if they
+x = 2 pi u1, r = sqrt(-2 log(1 - u2)), then r cos x and r sin x, each as 0.0 + z * 1.0. About 4 times faster than
+the generator's own loop (0.27 against about 1 ms for a 4 s run's 1604 draws). Once per process it is checked against that loop for several seeds (every bit); if they
 differ (another Python's gauss, another numpy's log), the loop is used.
 """
 import math

@@ -14,6 +14,11 @@ class FmuSource:
     script: str       # path relative to ROOT
     modules: tuple    # plain modules bundled beside the script, relative to ROOT
 
+    @property
+    def adapter_module(self):
+        """The adapter's import name in the checkout, e.g. plant_src.pendubot_plant."""
+        return Path(self.script).with_suffix("").as_posix().replace("/", ".")
+
 
 FMU_SOURCES = (
     FmuSource("PendubotPlant", "plant_src/pendubot_plant.py", ("plant_src/pendubot_dynamics.py",)),

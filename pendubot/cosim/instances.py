@@ -97,22 +97,19 @@ class _Pool:
         self.enabled, self.idle = False, {}
 
     def evict_name(self, name):
-        for key in [k for k in self.idle if k[1] == name]:
-            for slave, log_name in self.idle.pop(key):
-                _free_quietly(slave, log_name)
+        self._free([k for k in self.idle if k[1] == name])
 
     def clear(self):
-        for key in list(self.idle):
+        self._free(list(self.idle))
+
+    def _free(self, keys):
+        for key in keys:
             for slave, log_name in self.idle.pop(key):
-                _free_quietly(slave, log_name)
-
-
-def _free_quietly(slave, log_name):
-    try:
-        slave.freeInstance()
-    except Exception:
-        pass
-    logger.release(log_name)
+                try:
+                    slave.freeInstance()
+                except Exception:
+                    pass
+                logger.release(log_name)
 
 
 _POOL = _Pool()

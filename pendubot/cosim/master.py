@@ -191,10 +191,7 @@ class Master:
                     self.call(inst, "doStep", inst.slave.doStep, self.time, sc.step_s)
                 if sc.mode == "jacobi":
                     self.exchange(sampled=False)
-            self.step_index, self.time = sc.steps, sc.start_s + sc.steps * sc.step_s
-            if sc.mode == "sampled-data":
-                self.exchange(sampled=True)
-            self.notify()
+            self.end_point()
             for inst in self.instances.values():
                 self.call(inst, "terminate", inst.slave.terminate)
             completed = True
@@ -218,6 +215,15 @@ class Master:
             m.before_exchange(self)
         if exchange:
             self.exchange(sampled=sc.mode == "sampled-data")
+        self.notify()
+
+    def end_point(self):
+        """The point after the last step: its time, the exchange (sampled-data mode) and the observers; no
+        manipulators (nothing steps after it)."""
+        sc = self.scenario
+        self.step_index, self.time = sc.steps, sc.start_s + sc.steps * sc.step_s
+        if sc.mode == "sampled-data":
+            self.exchange(sampled=True)
         self.notify()
 
     def notify(self):

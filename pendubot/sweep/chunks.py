@@ -10,7 +10,7 @@ import numpy as np
 
 from pendubot.run.metrics import compute_metrics
 from pendubot.run.runner import Failure
-from pendubot.sweep.store import ENGINE_COLUMNS, NONDETERMINISTIC_COLUMNS
+from pendubot.sweep.store import NOT_COMPARED
 from pendubot.sweep.worker import _RUN_LOCK, run_on_fmus, run_row, run_spec, sweep_scenario, timing
 
 DEFAULT_CHUNK = 1000   # runs per batch: runs/s levels off near 1000 (benchmarks/batch_engine.py); memory grows with it
@@ -86,9 +86,10 @@ def run_chunk(chunk):
             if spec.verify:
                 row["verified"] = verify(spec, scenario, row, time_, signals)
             rows.append(row)
+    shared = timing(t0, cpu0, share)
     for row in rows:
         if row["engine"] == "batch":
-            row.update(timing(t0, cpu0, share))
+            row.update(shared)
     return rows
 
 
@@ -141,7 +142,7 @@ def first_difference(time_a, signals_a, time_b, signals_b):
 def cell_difference(row_a, row_b):
     """The first cell (other than timing and engine columns) that differs, bit for bit for floats."""
     for key in sorted(set(row_a) | set(row_b)):
-        if key in NONDETERMINISTIC_COLUMNS + ENGINE_COLUMNS or key.startswith("_"):
+        if key in NOT_COMPARED or key.startswith("_"):
             continue
         a, b = row_a.get(key), row_b.get(key)
         same = (np.float64(a).view(np.uint64) == np.float64(b).view(np.uint64)) if (

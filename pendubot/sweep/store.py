@@ -11,6 +11,7 @@ from pendubot.provenance import provenance
 
 NONDETERMINISTIC_COLUMNS = ("wall_s", "cpu_s", "worker", "worker_peak_rss_mb", "finished_at")
 ENGINE_COLUMNS = ("engine", "verified")   # how a run was computed: the batch engine or the FMUs, and its check
+NOT_COMPARED = NONDETERMINISTIC_COLUMNS + ENGINE_COLUMNS   # when two results of the same runs are compared
 
 
 COLUMN_ORDER = ("run_id", "index", "base", "base_file", "draw", "seed", "axis.", "set.", "design.", "status",
