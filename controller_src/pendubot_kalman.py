@@ -1,7 +1,9 @@
 """Discrete linear Kalman filter about an operating point. Standard library only (runs in the KalmanEstimator FMU).
 
 Model (11) of the paper:  x(k+1) = Ad x(k) + Bd u(k) + w(k),  y(k) = C x(k) + v(k),  E[w w'] = Qn, E[v v'] = Rn,
-with x = [q1 - q1_op, qd1, q2 - q2_op, qd2] and y = [q1 - q1_op, q2 - q2_op] (C selects x1 and x3).
+with x = [q1 - q1_op, qd1, q2 - q2_op, qd2]. The sensors: y = [q1 - q1_op, q2 - q2_op] (the paper: C selects x1 and
+x3), or with velocity sensors y = [q1 - q1_op, q2 - q2_op, qd1, qd2] (C selects x1, x3, x2, x4). Rn is m x m and the
+steady gain M is 4 x m for m measured states; m = len(Rn).
 
 The filter holds the a-priori estimate x(k|k-1) and covariance P(k|k-1). At communication point k:
     measurement update (uses y_k):  M_k = P C' (C P C' + Rn)^-1,  x(k|k) = x(k|k-1) + M_k (y_k - C x(k|k-1))
@@ -16,7 +18,8 @@ import math
 
 from .pendubot_sums import dot
 
-C_SELECT = ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
+MEASURED = (0, 2, 1, 3)   # the state index of y1 .. y4: q1, q2 (the paper's two sensors), then qd1, qd2
+SENSOR_COUNTS = (2, 4)    # angles only, or angles and velocities
 FORMS = ("filter", "predictor")
 GAIN_MODES = ("steady", "time_varying")
 
@@ -34,9 +37,33 @@ def matadd(a, b):
     return [[x + y for x, y in zip(ra, rb)] for ra, rb in zip(a, b)]
 
 
-def inverse_2x2(a):
-    det = a[0][0] * a[1][1] - a[0][1] * a[1][0]
-    return [[a[1][1] / det, -a[0][1] / det], [-a[1][0] / det, a[0][0] / det]]
+def inverse(a):
+    """Inverse of a small nonsingular matrix: closed form for 2x2, else Gauss-Jordan with partial pivoting."""
+    n = len(a)
+    if n == 2:
+        det = a[0][0] * a[1][1] - a[0][1] * a[1][0]
+        return [[a[1][1] / det, -a[0][1] / det], [-a[1][0] / det, a[0][0] / det]]
+    work = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
+    for col in range(n):
+        pivot = max(range(col, n), key=lambda r: abs(work[r][col]))
+        work[col], work[pivot] = work[pivot], work[col]
+        scale = work[col][col]
+        work[col] = [v / scale for v in work[col]]
+        for r in range(n):
+            if r != col and work[r][col] != 0.0:
+                f = work[r][col]
+                work[r] = [v - f * w for v, w in zip(work[r], work[col])]
+    return [row[n:] for row in work]
+
+
+def selection(sensors):
+    """C for `sensors` measured states (2: q1, q2; 4: q1, q2, qd1, qd2), rows in the order of y."""
+    return [[1.0 if j == MEASURED[i] else 0.0 for j in range(4)] for i in range(sensors)]
+
+
+def sensor_blocks(Rn, M, sensors):
+    """The parts of a 4x4 Rn and a 4x4 M (the FMU's parameters) that `sensors` measured states use."""
+    return [list(row[:sensors]) for row in Rn[:sensors]], [list(row[:sensors]) for row in M]
 
 
 def identity(n):
@@ -86,7 +113,12 @@ class DiscreteKalmanFilter:
         if gain_mode == "steady" and M is None:
             raise ValueError("the steady gain mode needs the gain M (4x2)")
         self.Ad, self.Bd, self.Qn, self.Rn = Ad, Bd, Qn, Rn
-        self.C = [list(r) for r in C_SELECT]
+        self.sensors = len(Rn)
+        if self.sensors not in SENSOR_COUNTS:
+            raise ValueError(f"Rn must be 2x2 (angles measured) or 4x4 (angles and velocities); it has {self.sensors} rows")
+        self.C = selection(self.sensors)
+        if M is not None and any(len(row) != self.sensors for row in M):
+            raise ValueError(f"the steady gain M must be 4x{self.sensors} for {self.sensors} measured states")
         self.M_steady = M
         self.gain_mode = gain_mode
         self.x = list(x0)   # x(k|k-1): floats, or arrays across runs in the batch engine (the rest stays floats)
@@ -100,16 +132,24 @@ class DiscreteKalmanFilter:
         if self._gain is None:  # computed once per P
             PCt = matmul(self._P, transpose(self.C))
             S = matadd(matmul(self.C, PCt), self.Rn)
-            self._gain = matmul(PCt, inverse_2x2(S))
+            self._gain = matmul(PCt, inverse(S))
         return self._gain
 
     def innovation(self, y):
-        return [y[0] - self.x[0], y[1] - self.x[2]]
+        return [yi - self.x[i] for yi, i in zip(y, MEASURED)]
 
     def a_posteriori(self, y):
-        """x(k|k) from the current a-priori estimate and measurement y = [y1, y2] (deviation coordinates)."""
+        """x(k|k) from the current a-priori estimate and measurement y = [y1, y2] or [y1 .. y4] (deviation
+        coordinates for the angles)."""
         M, e = self.gain(), self.innovation(y)
-        return [xi + mi[0] * e[0] + mi[1] * e[1] for xi, mi in zip(self.x, M)]
+        if self.sensors == 2:   # the paper's filter, written out (the hot path)
+            return [xi + mi[0] * e[0] + mi[1] * e[1] for xi, mi in zip(self.x, M)]
+        out = []
+        for xi, mi in zip(self.x, M):
+            for mij, ej in zip(mi, e):
+                xi = xi + mij * ej
+            out.append(xi)
+        return out
 
     def estimate(self, y, form):
         return self.a_posteriori(y) if form == "filter" else list(self.x)

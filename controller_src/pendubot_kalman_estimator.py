@@ -9,25 +9,40 @@ from . import pendubot_kalman_defaults as defaults
 STATE = (("q1", "rad", "angle of link 1"), ("qd1", "rad/s", "angular velocity of link 1"),
          ("q2", "rad", "angle of link 2 relative to link 1"), ("qd2", "rad/s", "angular velocity of link 2"))
 VARIANCE_UNITS = ("rad2", "rad2/s2", "rad2", "rad2/s2")
+MEASUREMENTS = (("y1", math.pi / 2, "measured q1 (angle of link 1 from the horizontal)", "rad"),
+                ("y2", 0.0, "measured q2 (angle of link 2 relative to link 1)", "rad"),
+                ("y3", 0.0, "measured qd1 (used with sensors = 4)", "rad/s"),
+                ("y4", 0.0, "measured qd2 (used with sensors = 4)", "rad/s"))
+VELOCITY_RN = 0.001   # default Rn_33, Rn_44: the noise variance of the paper's noisy states
 
 
 def _matrix_names(prefix, rows, cols):
     return [[f"{prefix}_{i + 1}{j + 1}" for j in range(cols)] for i in range(rows)]
 
 
+def _padded(block, rows, cols, diagonal=0.0):
+    """block (the paper's design, for the two angle sensors) in the top-left of a rows x cols matrix."""
+    return [[block[i][j] if i < len(block) and j < len(block[0]) else (diagonal if i == j else 0.0)
+             for j in range(cols)] for i in range(rows)]
+
+
 MATRICES = {  # name -> (element names, default, description)
     "Ad": (_matrix_names("Ad", 4, 4), defaults.AD, "discrete state matrix (ZOH at the communication step)"),
     "Bd": ([[f"Bd_{i + 1}"] for i in range(4)], defaults.BD, "discrete input matrix"),
     "Qn": (_matrix_names("Qn", 4, 4), defaults.QN, "process-noise covariance (symmetric, >= 0)"),
-    "Rn": (_matrix_names("Rn", 2, 2), defaults.RN, "measurement-noise covariance (symmetric, > 0) used by the filter"),
-    "M": (_matrix_names("M", 4, 2), defaults.M, "steady filter gain, x(k|k) = x(k|k-1) + M (y_k - C x(k|k-1))"),
+    "Rn": (_matrix_names("Rn", 4, 4), _padded(defaults.RN, 4, 4, VELOCITY_RN),
+           "measurement-noise covariance of y1 .. y4 used by the filter (symmetric, > 0; the top-left 2x2 block "
+           "with sensors = 2)"),
+    "M": (_matrix_names("M", 4, 4), _padded(defaults.M, 4, 4),
+          "steady filter gain, x(k|k) = x(k|k-1) + M (y_k - C x(k|k-1)) (columns 1, 2 with sensors = 2)"),
     "P0": (_matrix_names("P0", 4, 4), defaults.P0, "initial a-priori error covariance P(0|-1) (symmetric, > 0)"),
 }
 
 
 class KalmanEstimator(Fmi2Slave):
     description = ("Discrete Kalman filter for the Pendubot linearized at the upright point; measures q1, q2; "
-                   "state x = [q1 - q1_op, qd1, q2 - q2_op, qd2]. form 0: filter, outputs x(k|k) after using y_k; "
+                   "state x = [q1 - q1_op, qd1, q2 - q2_op, qd2]; sensors 4: also measures qd1, qd2 (y3, y4). "
+                   "form 0: filter, outputs x(k|k) after using y_k; "
                    "form 1: predictor, outputs x(k|k-1). gain_mode 0: steady gain M; 1: time-varying gain "
                    "(paper eqs. 15-16). u is the torque applied over the coming step (used in doStep only). "
                    "var_q1, var_qd1, var_q2, var_qd2: diagonal of the error covariance of the reported estimate "
@@ -38,12 +53,12 @@ class KalmanEstimator(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.real("y1", math.pi / 2, "input", "measured q1 (angle of link 1 from the horizontal)", "rad")
-        self.real("y2", 0.0, "input", "measured q2 (angle of link 2 relative to link 1)", "rad")
+        for name, start, text, unit in MEASUREMENTS:
+            self.real(name, start, "input", text, unit)
         self.real("u", 0.0, "input", "torque applied over the coming step", "N.m")
         for index, (name, unit, text) in enumerate(STATE):
             self.real(name, 0.0, "output", f"estimate of {text}", unit, getter=self._estimate_getter(index),
-                      depends_on=("y1", "y2"))
+                      depends_on=tuple(m[0] for m in MEASUREMENTS))
         for key, (names, default, text) in MATRICES.items():
             for i, row in enumerate(names):
                 for j, name in enumerate(row):
@@ -56,6 +71,8 @@ class KalmanEstimator(Fmi2Slave):
         self.integer("form", 0, "parameter", "output form: 0 filter x(k|k), 1 predictor x(k|k-1)", variability="fixed")
         self.integer("gain_mode", 0, "parameter", "gain: 0 steady (M), 1 time-varying from P0, Qn, Rn",
                      variability="fixed")
+        self.integer("sensors", 2, "parameter", "measured states: 2 (q1, q2 in y1, y2: the paper) or 4 (also qd1, "
+                     "qd2 in y3, y4)", variability="fixed")
         for index, ((name, _, _), unit) in enumerate(zip(STATE, VARIANCE_UNITS)):
             self.real(f"var_{name}", 0.0, "output",
                       f"variance of the error of the {name} estimate: diagonal of P(k|k) (form 0) or "
@@ -71,14 +88,23 @@ class KalmanEstimator(Fmi2Slave):
     def _x0(self):
         return [self.q1_0 - self.q1_op, self.qd1_0, self.q2_0 - self.q2_op, self.qd2_0]
 
+    def _sensors(self):
+        return int(self.sensors)
+
+    def _blocks(self):
+        """Rn and M for the measured states (the FMU's parameters are 4x4)."""
+        return kf.sensor_blocks(self._matrix("Rn"), self._matrix("M"), self._sensors())
+
     def _measurement(self):
-        return [self.y1 - self.q1_op, self.y2 - self.q2_op]
+        y = [self.y1 - self.q1_op, self.y2 - self.q2_op]
+        return y + [self.y3, self.y4] if self._sensors() == 4 else y
 
     def _form(self):
-        """The output form's name; None while the form parameter is invalid (the outputs are NaN then, and the
-        problem is reported at exitInitializationMode and doStep, not on every read)."""
+        """The output form's name; None while the form or sensors parameter is invalid (the outputs are NaN then,
+        and the problem is reported at exitInitializationMode and doStep, not on every read)."""
         form = int(self.form)
-        return kf.FORMS[form] if 0 <= form < len(kf.FORMS) else None
+        valid = 0 <= form < len(kf.FORMS) and self._sensors() in kf.SENSOR_COUNTS
+        return kf.FORMS[form] if valid else None
 
     def _estimate(self):
         """Absolute-angle estimate for the current inputs, computed once per (inputs, step)."""
@@ -87,7 +113,7 @@ class KalmanEstimator(Fmi2Slave):
         if self._filter is None:  # before initialization: the initial estimate (not cached: q1_0 ... may change)
             x = self._x0()
             return (x[0] + self.q1_op, x[1], x[2] + self.q2_op, x[3])
-        key = (self.y1, self.y2, self.q1_op, self.q2_op, self._next_time)
+        key = (self.y1, self.y2, self.y3, self.y4, self.q1_op, self.q2_op, self._next_time)
         if self._cache[0] != key:
             x = self._filter.estimate(self._measurement(), self._form())
             self._cache = (key, (x[0] + self.q1_op, x[1], x[2] + self.q2_op, x[3]))
@@ -118,7 +144,10 @@ class KalmanEstimator(Fmi2Slave):
             if not all(math.isfinite(v) for row in self._matrix(key) for v in row):
                 problems.append(f"{key} has a non-finite entry; give finite numbers")
         problems += kf.covariance_problems("Qn", self._matrix("Qn"), allow_semidefinite=True)
-        problems += kf.covariance_problems("Rn", self._matrix("Rn"))
+        if self._sensors() in kf.SENSOR_COUNTS:
+            problems += kf.covariance_problems("Rn", self._blocks()[0])
+        else:
+            problems.append(f"parameter sensors = {self.sensors}; use 2 (q1, q2 measured) or 4 (q1, q2, qd1, qd2)")
         problems += kf.covariance_problems("P0", self._matrix("P0"))
         if not all(math.isfinite(v) for v in self._x0()):
             problems.append("the initial estimate q1_0, qd1_0, q2_0, qd2_0 and q1_op, q2_op must be finite")
@@ -129,9 +158,9 @@ class KalmanEstimator(Fmi2Slave):
         return problems
 
     def _new_filter(self):
-        return kf.DiscreteKalmanFilter(self._matrix("Ad"), self._matrix("Bd"), self._matrix("Qn"), self._matrix("Rn"),
-                                       self._x0(), self._matrix("P0"), M=self._matrix("M"),
-                                       gain_mode=kf.GAIN_MODES[int(self.gain_mode)])
+        Rn, M = self._blocks()
+        return kf.DiscreteKalmanFilter(self._matrix("Ad"), self._matrix("Bd"), self._matrix("Qn"), Rn,
+                                       self._x0(), self._matrix("P0"), M=M, gain_mode=kf.GAIN_MODES[int(self.gain_mode)])
 
     def initialize_state(self):
         self._filter = self._new_filter()
@@ -139,11 +168,11 @@ class KalmanEstimator(Fmi2Slave):
 
     def apply_parameters(self):
         f = self._filter
-        f.set_model(*(self._matrix(k) for k in ("Ad", "Bd", "Qn", "Rn", "M")))
+        f.set_model(self._matrix("Ad"), self._matrix("Bd"), self._matrix("Qn"), *self._blocks())
         self._cache = self._variance_cache = (None, None)
 
     def input_problems(self):
-        return nonfinite_inputs(self, ("y1", "y2", "u"))
+        return nonfinite_inputs(self, ("y1", "y2", "y3", "y4", "u"))
 
     def advance(self, t, h):
         f = self._filter

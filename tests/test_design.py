@@ -14,7 +14,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from pendubot import ROOT
+from pendubot.cosim.scenario import ScenarioError, load_scenario
 from pendubot.design import lqg as design
+from pendubot.design.block import designed_values
 from pendubot.model import paper
 from controller_src import pendubot_lqr
 from significant_digits import assert_sig_digits
@@ -183,3 +186,37 @@ def test_committed_kalman_defaults_are_what_this_install_generates():
     # written to DEFAULTS_DIGITS significant digits, so scipy's version and the CPU do not show in the file (nor in
     # the KalmanEstimator FMU built from it): `pendubot design --write-defaults` gives the same bytes everywhere
     assert (ROOT / design.KALMAN_DEFAULTS_PATH).read_text() == design.kalman_defaults_source()
+
+
+SCENARIOS = ROOT / "scenarios"
+
+
+def _lqg_with_design(tmp_path, design_lines, kalman_values="form = 0"):
+    text = (SCENARIOS / "lqg.toml").read_text().replace('fmu = "../fmus/', f'fmu = "{SCENARIOS.parent}/fmus/')
+    text = text.replace("values = { form = 0, gain_mode = 0, y3 = 0.0, y4 = 0.0 }", "values = { %s }" % kalman_values)
+    text = text.replace("Rn = [0.001, 0.01]", design_lines)
+    path = tmp_path / "lqg_sensors.toml"
+    path.write_text(text)
+    return load_scenario(path)
+
+
+def test_an_rn_for_four_sensors_designs_the_filter_for_velocity_measurements(tmp_path):
+    # reference: DiscreteKalmanDesign with the four-row C (q1, q2, qd1, qd2), here and in the [design] block alike
+    scenario = _lqg_with_design(tmp_path, "Rn = [0.001, 0.001, 0.002, 0.003]")
+    values = designed_values(scenario)["kalman"]
+    assert values["sensors"] == 4
+    Ad, _ = design.discretize_zoh(*design.linear_model())
+    expected = design.DiscreteKalmanDesign(Ad, paper.PAPER_QN, np.diag([1e-3, 1e-3, 2e-3, 3e-3]),
+                                           design.C_WITH_VELOCITIES).M
+    got = np.array([[values[f"M_{i + 1}{j + 1}"] for j in range(4)] for i in range(4)])
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    assert values["Rn_44"] == 3e-3 and designed_values(_lqg_with_design(tmp_path, "Rn = [0.001, 0.01]"))[
+        "kalman"]["sensors"] == 2
+
+
+def test_an_rn_that_disagrees_with_the_sensors_written_names_both(tmp_path):
+    scenario = _lqg_with_design(tmp_path, "Rn = [0.001, 0.01]", "sensors = 4")
+    with pytest.raises(ScenarioError, match=r"design.Rn is for 2 measured states but kalman.sensors = 4; give Rn 4"):
+        designed_values(scenario)
+    with pytest.raises(ScenarioError, match=r"design.Rn must be a list of 2 \(angles measured\) or 4"):
+        designed_values(_lqg_with_design(tmp_path, "Rn = [0.001, 0.01, 0.1]"))

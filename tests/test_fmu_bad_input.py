@@ -128,6 +128,9 @@ PARAMETER_CASES = [  # (model, parameters, key words of the message)
     ("KalmanEstimator", dict(Ad_23=math.nan), ["Ad has a non-finite entry"]),
     ("KalmanEstimator", dict(M_41=math.inf), ["M has a non-finite entry"]),
     ("KalmanEstimator", dict(form=2), ["parameter form = 2", "0 (filter) or 1 (predictor)"]),
+    ("KalmanEstimator", dict(sensors=3), ["parameter sensors = 3", "use 2 (q1, q2 measured) or 4"]),
+    ("KalmanEstimator", dict(sensors=4, Rn_33=0.0), ["Rn is not positive definite"]),   # the velocity block is used
+    ("KalmanEstimator", dict(sensors=4, Rn_34=1e-3), ["Rn is not symmetric", "Rn_43 = 0.0"]),
     ("KalmanEstimator", dict(gain_mode=-1), ["parameter gain_mode = -1"]),
     ("LqrGain", dict(K3=math.nan), ["K1..K4, q1_op and q2_op must be finite"]),
     ("LqrGain", dict(q1_op=math.inf), ["K1..K4, q1_op and q2_op must be finite"]),

@@ -22,6 +22,7 @@ from controller_src import pendubot_lqr as lqr
 from controller_src import pendubot_noise as noise
 from pendubot import FMU_DIR
 from pendubot.build.fmus import FMU_SOURCES
+from pendubot.design import lqg as design
 from pendubot.fmi.harness import FmuHarness
 from plant_src import pendubot_dynamics as dyn
 from pendubot.model.states import PAPER_ORDER, PLANT_ORDER
@@ -40,14 +41,14 @@ ANGLES = {
 RATES = {
     "PendubotPlant": {"qd1", "qd2", "qd1_0", "qd2_0"},
     "NoiseSource": set(),
-    "KalmanEstimator": {"qd1", "qd2", "qd1_0", "qd2_0"},
+    "KalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
     "LqrGain": {"qd1", "qd2"},
 }
 # Output -> the inputs it depends on directly (docs/fmus.md, the tables of each FMU).
 DEPENDENCIES = {
     "PendubotPlant": {name: [] for name in ("q1", "q2", "qd1", "qd2", "energy")},
     "NoiseSource": {f"y{i}": [f"u{i}"] for i in range(1, 5)},
-    "KalmanEstimator": {**{name: ["y1", "y2"] for name in PAPER_ORDER},
+    "KalmanEstimator": {**{name: ["y1", "y2", "y3", "y4"] for name in PAPER_ORDER},
                         **{f"var_{name}": [] for name in PAPER_ORDER}},  # P is independent of y
     "LqrGain": {"tau": ["q1", "q2", "qd1", "qd2"]},
 }
@@ -273,6 +274,47 @@ def test_kalman_matches_discrete_kalman_filter(open_fmu, form, gain_mode, P0):
         assert fmu.get(*KALMAN_OUTPUTS) == expected[k], k
         assert fmu.step(STEP_S), fmu.errors()
     assert fmu.errors() == []
+
+
+@pytest.mark.parametrize("gain_mode", [0, 1], ids=["steady", "time_varying"])
+def test_kalman_with_velocity_sensors_matches_discrete_kalman_filter(open_fmu, gain_mode):
+    # sensors = 4: y3, y4 carry measured qd1, qd2; Rn is 4x4 and the steady gain M 4x4 (a design for these sensors,
+    # pendubot.design.lqg). Reference: the plain module given the same blocks; the outputs are equal bit for bit
+    Rn = [[1e-3 if i == j else 0.0 for j in range(4)] for i in range(4)]
+    M = design.DiscreteKalmanDesign(np.array(kd.AD), 1e-6 * np.eye(4), np.array(Rn), design.C_WITH_VELOCITIES).M
+    M = M.tolist()
+    fmu = open_fmu("KalmanEstimator")
+    fmu.initialize(sensors=4, gain_mode=gain_mode, **KALMAN_START,
+                   **{f"{name}_{i + 1}{j + 1}": m[i][j] for name, m in (("Rn", Rn), ("M", M))
+                      for i in range(4) for j in range(4)})
+    x0 = [KALMAN_START["q1_0"] - math.pi / 2, KALMAN_START["qd1_0"], KALMAN_START["q2_0"], KALMAN_START["qd2_0"]]
+    f = kf.DiscreteKalmanFilter(kd.AD, kd.BD, kd.QN, Rn, x0, kd.P0, M=M, gain_mode=kf.GAIN_MODES[gain_mode])
+    for k in range(150):
+        y1, y2, u = scripted_measurement(k)
+        y3, y4 = 0.05 * math.cos(0.2 * k), -0.04 * math.sin(0.3 * k)
+        fmu.set(y1=y1, y2=y2, y3=y3, y4=y4, u=u)
+        y = [y1 - math.pi / 2, y2, y3, y4]
+        x = f.estimate(y, "filter")
+        assert fmu.get(*KALMAN_OUTPUTS) == [x[0] + math.pi / 2, x[1], x[2], x[3]], k
+        f.step(y, u)
+        assert fmu.step(STEP_S), fmu.errors()
+    assert fmu.errors() == []
+
+
+def test_kalman_with_two_sensors_ignores_the_velocity_inputs(open_fmu):
+    # sensors = 2 (the default, the paper's filter): y3 and y4 have no effect
+    runs = []
+    for y3 in (0.0, 5.0):
+        fmu = open_fmu("KalmanEstimator")
+        fmu.initialize()
+        out = []
+        for k in range(20):
+            y1, y2, u = scripted_measurement(k)
+            fmu.set(y1=y1, y2=y2, y3=y3, y4=-y3, u=u)
+            out.append(fmu.get(*KALMAN_OUTPUTS))
+            assert fmu.step(STEP_S)
+        runs.append(out)
+    assert runs[0] == runs[1]
 
 
 @pytest.mark.parametrize("form", [0, 1], ids=["filter", "predictor"])

@@ -172,7 +172,9 @@ def legal_values(st):
               "form": st.integers(0, 1), "gain_mode": st.integers(0, 1), "q1_0": around(HALF_PI, 0.1),
               "qd1_0": around(0.0, 0.5), "q2_0": around(0.0, 0.1), "qd2_0": around(0.0, 0.5),
               "q1_op": around(HALF_PI, 0.1), "q2_op": around(0.0, 0.1),
-              "Rn_11": st.floats(1e-4, 1e-1), "Rn_22": st.floats(1e-4, 1e-1)}
+              "Rn_11": st.floats(1e-4, 1e-1), "Rn_22": st.floats(1e-4, 1e-1), "sensors": st.sampled_from([2, 4]),
+              "y3": around(0.0, 1.0), "y4": around(0.0, 1.0), "Rn_33": st.floats(1e-4, 1e-1),
+              "Rn_44": st.floats(1e-4, 1e-1)}
     kalman.update({f"Qn_{i}{i}": st.floats(0.0, 1e-4) for i in range(1, 5)})  # Qn, Rn are diagonal by default
     lqr = {"q1": around(HALF_PI, 0.5), "q2": around(0.0, 1.0), "qd1": around(0.0, 1.0), "qd2": around(0.0, 1.0),
            "q1_op": around(HALF_PI, 0.1), "q2_op": around(0.0, 0.1), "tau_max": st.floats(0.1, 1000.0)}

@@ -20,6 +20,7 @@ from controller_src import pendubot_lqr as lqr
 from pendubot.design import lqg as design
 
 C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+C_WITH_VELOCITIES = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])   # y = q1, q2, qd1, qd2
 AD, BD = np.array(defaults.AD), np.array(defaults.BD)
 
 
@@ -30,8 +31,10 @@ class NumpyKalman:
         self.Ad, self.Bd, self.Qn, self.Rn = (np.array(a, float) for a in (Ad, Bd, Qn, Rn))
         self.x, self.P = np.array(x0, float), np.array(P0, float)
         self.M_fixed = None if M is None else np.array(M, float)
+        self.C = C if len(self.Rn) == 2 else C_WITH_VELOCITIES
 
     def gain(self):
+        C = self.C
         if self.M_fixed is not None:
             return self.M_fixed
         S = C @ self.P @ C.T + self.Rn
@@ -39,9 +42,10 @@ class NumpyKalman:
 
     def posterior(self, y):
         M = self.gain()
-        return self.x + M @ (np.asarray(y) - C @ self.x)
+        return self.x + M @ (np.asarray(y) - self.C @ self.x)
 
     def step(self, y, u):
+        C = self.C
         M = self.gain()
         S = C @ self.P @ C.T + self.Rn
         x_post = self.posterior(y)
@@ -70,6 +74,15 @@ CASES = {
     "time_varying": dict(mode="time_varying", Qn=defaults.QN, Rn=defaults.RN, P0=np.diag([1e-2] * 4), M=None),
     "time_varying_noisy": dict(mode="time_varying", Qn=1e-4 * np.eye(4), Rn=np.diag([1e-3, 2e-3]),
                                P0=np.diag([1e-2, 1e-1, 1e-2, 1e-1]), M=None),
+    # velocity sensors too (y = q1, q2, qd1, qd2): a steady gain designed for them, and the time-varying gain
+    "steady_velocity_sensors": dict(mode="steady", Qn=1e-6 * np.eye(4), Rn=np.diag([1e-3, 1e-3, 2e-3, 3e-3]),
+                                    P0=np.diag([1e-2] * 4), M=design.DiscreteKalmanDesign(
+                                        AD, 1e-6 * np.eye(4), np.diag([1e-3, 1e-3, 2e-3, 3e-3]),
+                                        design.C_WITH_VELOCITIES).M),
+    "time_varying_velocity_sensors": dict(mode="time_varying", Qn=1e-4 * np.eye(4),
+                                          Rn=np.array([[1e-3, 1e-4, 0, 0], [1e-4, 2e-3, 0, 0], [0, 0, 1e-2, 1e-3],
+                                                       [0, 0, 1e-3, 3e-2]]), P0=np.diag([1e-2, 1e-1, 1e-2, 1e-1]),
+                                          M=None),
 }
 
 
@@ -82,7 +95,7 @@ def test_filter_matches_numpy_reference(case):
     mod, ref = make_pair(c["mode"], c["Qn"], c["Rn"], x0, c["P0"], c["M"])
     max_abs_x = 0.0
     for k in range(200):
-        y = rng.normal(0.0, 0.05, 2)
+        y = rng.normal(0.0, 0.05, len(c["Rn"]))
         u = float(rng.normal(0.0, 0.5))
         filt = mod.estimate(list(y), "filter")
         pred = mod.estimate(list(y), "predictor")
@@ -232,3 +245,20 @@ def test_products_are_added_left_to_right_on_every_python(dot):
     # from 0.0, as Python 3.11's sum() did, so every host gives the same bits (and the FMUs build byte-identical).
     assert dot([1e16, 1.0, -1e16], [1.0, 1.0, 1.0]) == 0.0
     assert math.copysign(1.0, dot([-0.0, -0.0], [1.0, 1.0])) == 1.0  # 0.0 + -0.0 + -0.0, as 3.11's sum()
+
+
+def test_inverse_of_a_4x4_matrix_matches_numpy():
+    # reference: numpy.linalg.inv; a symmetric positive-definite 4x4 (an innovation covariance) and a general one
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(4, 4))
+    for m in (a @ a.T + 0.1 * np.eye(4), a):
+        np.testing.assert_allclose(kf.inverse(m.tolist()), np.linalg.inv(m), rtol=1e-12, atol=1e-12)
+
+
+def test_the_gain_must_fit_the_sensors():
+    with pytest.raises(ValueError, match="M must be 4x4 for 4 measured states"):
+        kf.DiscreteKalmanFilter(tolist(AD), tolist(BD), defaults.QN, np.eye(4).tolist(), [0] * 4, defaults.P0,
+                                defaults.M, "steady")
+    with pytest.raises(ValueError, match="Rn must be 2x2"):
+        kf.DiscreteKalmanFilter(tolist(AD), tolist(BD), defaults.QN, np.eye(3).tolist(), [0] * 4, defaults.P0,
+                                None, "time_varying")

@@ -203,7 +203,7 @@ class BatchNoise(BatchComponent):
 
 class BatchKalman(BatchComponent):
     model = "KalmanEstimator"
-    MATRICES = {"Ad": (4, 4), "Bd": (4, 1), "Qn": (4, 4), "Rn": (2, 2), "M": (4, 2), "P0": (4, 4)}
+    MATRICES = {"Ad": (4, 4), "Bd": (4, 1), "Qn": (4, 4), "Rn": (4, 4), "M": (4, 4), "P0": (4, 4)}
     STATE = ("q1", "qd1", "q2", "qd2")
 
     def matrix(self, key):
@@ -214,19 +214,24 @@ class BatchKalman(BatchComponent):
     def start(self):
         v = self.v
         x0 = [v["q1_0"] - v["q1_op"], v["qd1_0"], v["q2_0"] - v["q2_op"], v["qd2_0"]]
-        self.filter = kf.DiscreteKalmanFilter(*(self.matrix(k) for k in ("Ad", "Bd", "Qn", "Rn")), x0,
-                                              self.matrix("P0"), M=self.matrix("M"),
-                                              gain_mode=kf.GAIN_MODES[self.integer("gain_mode")])
+        self.sensors = self.integer("sensors")
+        Rn, M = self.blocks()
+        self.filter = kf.DiscreteKalmanFilter(self.matrix("Ad"), self.matrix("Bd"), self.matrix("Qn"), Rn, x0,
+                                              self.matrix("P0"), M=M, gain_mode=kf.GAIN_MODES[self.integer("gain_mode")])
         self.form = kf.FORMS[self.integer("form")]
         self.estimate = None
+
+    def blocks(self):
+        return kf.sensor_blocks(self.matrix("Rn"), self.matrix("M"), self.sensors)
 
     def measurement(self):
         """y in deviation coordinates, as the FMU's _measurement."""
         v = self.v
-        return [v["y1"] - v["q1_op"], v["y2"] - v["q2_op"]]
+        y = [v["y1"] - v["q1_op"], v["y2"] - v["q2_op"]]
+        return y + [v["y3"], v["y4"]] if self.sensors == 4 else y
 
     def retune(self):
-        self.filter.set_model(*(self.matrix(k) for k in ("Ad", "Bd", "Qn", "Rn", "M")))
+        self.filter.set_model(self.matrix("Ad"), self.matrix("Bd"), self.matrix("Qn"), *self.blocks())
         self.estimate = None
 
     def set(self, name, value):
@@ -245,7 +250,7 @@ class BatchKalman(BatchComponent):
 
     def advance(self, t, h):
         v = self.v
-        bad = nonfinite(v["y1"], v["y2"], v["u"])
+        bad = nonfinite(v["y1"], v["y2"], v["y3"], v["y4"], v["u"])
         self.filter.step(self.measurement(), v["u"])
         self.estimate = None
         f = self.filter   # as the FMU: the covariance is checked when it is current (see its advance)

@@ -42,10 +42,17 @@ def _designed_values(scenario, d):
         designed[d["lqr_component"]] = {f"K{i + 1}": float(k) for i, k in enumerate(K)}
     if "kalman_component" in d:
         Qn = _matrix(d.get("Qn", np.diag(lqg.PAPER_QN).tolist()), 4, "design.Qn", scenario)
-        Rn = _matrix(d.get("Rn", np.diag(lqg.PAPER_RN_FOR_L).tolist()), 2, "design.Rn", scenario)
+        Rn = d.get("Rn", np.diag(lqg.PAPER_RN_FOR_L).tolist())
+        sensors = 4 if len(Rn) == 4 else 2   # Rn for y1, y2 (the angles) or y1 .. y4 (angles and velocities)
+        written = scenario.components[d["kalman_component"]].values.get("sensors", sensors)
+        if written != sensors:
+            raise scenario.error(("design", "Rn"), f"design.Rn is for {sensors} measured states but "
+                                 f"{d['kalman_component']}.sensors = {written}; give Rn {written} entries, or "
+                                 f"leave sensors out (the design sets it)")
+        Rn = _matrix(Rn, sensors, "design.Rn", scenario, "2 (angles measured) or 4 (angles and velocities)")
         Ad, Bd = lqg.discretize_zoh(A, B, ts)
-        kal = lqg.DiscreteKalmanDesign(Ad, Qn, Rn)
-        values = {}
+        kal = lqg.DiscreteKalmanDesign(Ad, Qn, Rn, lqg.measurement_matrix(sensors))
+        values = {"sensors": sensors}
         for name, mat in (("Ad", Ad), ("Qn", Qn), ("Rn", Rn), ("M", kal.M), ("P0", (kal.P + kal.P.T) / 2)):
             values.update({f"{name}_{i + 1}{j + 1}": float(mat[i, j]) for i in range(mat.shape[0])
                            for j in range(mat.shape[1])})
@@ -54,12 +61,13 @@ def _designed_values(scenario, d):
     return designed
 
 
-def _matrix(value, n, key, scenario):
+def _matrix(value, n, key, scenario, sizes=None):
     a = np.atleast_1d(np.array(value, dtype=float))
     if a.shape == (n,):
         a = np.diag(a)
     elif n == 1 and a.shape == (1,):
         a = a.reshape(1, 1)
     if a.shape != (n, n):
-        raise scenario.error(tuple(key.split(".")), f"{key} must be a list of {n} diagonal entries or a {n}x{n} matrix")
+        shapes = f"a {n}x{n} matrix" if sizes is None else "a square matrix of that size"
+        raise scenario.error(tuple(key.split(".")), f"{key} must be a list of {sizes or n} diagonal entries or {shapes}")
     return a
