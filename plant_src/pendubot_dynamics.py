@@ -20,6 +20,14 @@ import math
 # Table 2 of the paper; g = 9.81 reproduces its A and B.
 PAPER_PARAMETERS = dict(m1=0.1, m2=0.08, l1=0.3, l2=0.4, lc1=0.17, lc2=0.21, I1=0.04, I2=0.06, g=9.81)
 POSITIVE_PARAMETERS = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2")
+PHYSICAL = (("m1", "kg", "mass of link 1"), ("m2", "kg", "mass of link 2"),   # (name, unit, text) for the FMUs
+            ("l1", "m", "length of link 1"), ("l2", "m", "length of link 2"),
+            ("lc1", "m", "distance from joint 1 to the centre of mass of link 1"),
+            ("lc2", "m", "distance from joint 2 to the centre of mass of link 2"),
+            ("I1", "kg.m2", "moment of inertia of link 1 about its centre of mass"),
+            ("I2", "kg.m2", "moment of inertia of link 2 about its centre of mass"),
+            ("g", "m/s2", "gravitational acceleration"))
+FRICTION = (("b1", "N.m.s/rad", "viscous friction at joint 1"), ("b2", "N.m.s/rad", "viscous friction at joint 2"))
 
 
 class PendubotParameters:
@@ -40,6 +48,11 @@ class PendubotParameters:
         values = dict(PAPER_PARAMETERS)
         values.update(overrides)
         return cls(**values)
+
+
+def parameters_of(holder):
+    """PendubotParameters from an object with attributes m1 .. g, b1, b2 (an FMU adapter's parameters)."""
+    return PendubotParameters(*(float(getattr(holder, name)) for name, _, _ in PHYSICAL + FRICTION))
 
 
 def parameter_problems(values):
@@ -142,6 +155,36 @@ def clipped_torque(tau, tau_max, num=None):
 def equilibrium_torque(p, q1, q2):
     """Torque that holds the arm still at (q1, q2); needs cos(q1 + q2) = 0 for link 2 to balance."""
     return gravity_vector(p, q1, q2)[0]
+
+
+def jacobian(p, s, tau, trig=math):
+    """Analytic Jacobian of ds/dt at any state s = (q1, q2, qd1, qd2) and torque tau: (A, B) with A 4x4 and B 4x1,
+    rows and columns in the order x = [q1, qd1, q2, qd2] (the paper's, as linearize()).
+
+    qdd = M(q2)^-1 r with r = [tau, 0] - C qd - G - friction (see accelerations), so
+    d(qdd)/dz = M^-1 (dr/dz - dM/dz qdd), where only q2 changes M: dM/dq2 = -b3 sin q2 [[2, 1], [1, 0]].
+    """
+    q1, q2, qd1, qd2 = s
+    qdd1, qdd2 = accelerations(p, s, tau, trig)
+    c2, s2 = trig.cos(q2), trig.sin(q2)
+    m12 = p.beta2 + p.beta3 * c2
+    m11 = p.beta1 + p.beta2 + 2.0 * p.beta3 * c2
+    m22 = p.beta2
+    det = m11 * m22 - m12 * m12
+    h, dh = p.beta3 * s2, p.beta3 * c2               # h = b3 sin q2 and its derivative in q2
+    gs12 = p.beta5 * p.g * trig.sin(q1 + q2)
+    # dr/dz for z = q1, qd1, q2, qd2 (r1 = tau + h (2 qd1 qd2 + qd2^2) - g1 - b1 qd1, r2 = -h qd1^2 - g2 - b2 qd2)
+    dr1 = (p.beta4 * p.g * trig.sin(q1) + gs12, 2.0 * h * qd2 - p.b1,
+           dh * (2.0 * qd1 * qd2 + qd2 * qd2) + gs12, 2.0 * h * (qd1 + qd2))
+    dr2 = (gs12, -2.0 * h * qd1, -dh * qd1 * qd1 + gs12, -p.b2)
+    # the q2 column also carries -dM/dq2 qdd = b3 sin q2 [2 qdd1 + qdd2, qdd1]
+    dr1 = (dr1[0], dr1[1], dr1[2] + h * (2.0 * qdd1 + qdd2), dr1[3])
+    dr2 = (dr2[0], dr2[1], dr2[2] + h * qdd1, dr2[3])
+    row1 = [(m22 * a - m12 * b) / det for a, b in zip(dr1, dr2)]   # d(qdd1)/dz
+    row2 = [(m11 * b - m12 * a) / det for a, b in zip(dr1, dr2)]   # d(qdd2)/dz
+    A = [[0.0, 1.0, 0.0, 0.0], row1, [0.0, 0.0, 0.0, 1.0], row2]
+    B = [[0.0], [m22 / det], [0.0], [-m12 / det]]
+    return A, B
 
 
 def linearize(p, q1_eq=math.pi / 2, q2_eq=0.0):

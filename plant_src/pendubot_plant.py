@@ -7,13 +7,7 @@ from . import pendubot_dynamics as dyn
 
 STATE_NAMES = ("q1", "q2", "qd1", "qd2")
 MAX_SUBSTEPS = 1000  # a bound, so that a huge value cannot make one doStep run for hours
-PHYSICAL = (("m1", "kg", "mass of link 1"), ("m2", "kg", "mass of link 2"),
-            ("l1", "m", "length of link 1"), ("l2", "m", "length of link 2"),
-            ("lc1", "m", "distance from joint 1 to the centre of mass of link 1"),
-            ("lc2", "m", "distance from joint 2 to the centre of mass of link 2"),
-            ("I1", "kg.m2", "moment of inertia of link 1 about its centre of mass"),
-            ("I2", "kg.m2", "moment of inertia of link 2 about its centre of mass"),
-            ("g", "m/s2", "gravitational acceleration"))
+
 
 
 class PendubotPlant(Fmi2Slave):
@@ -32,10 +26,8 @@ class PendubotPlant(Fmi2Slave):
             self.real(name, 0.0, "output", text, unit, getter=self._state_getter(name))
         self.real("energy", 0.0, "output", "total mechanical energy, zero with both links horizontal at rest", "J",
                   getter=lambda: dyn.total_energy(self._params(), self._current_state()))
-        for name, unit, text in PHYSICAL:   # min 0: masses, lengths and inertias must be > 0, g >= 0
-            self.real(name, dyn.PAPER_PARAMETERS[name], "parameter", text, unit, minimum=0.0)
-        self.real("b1", 0.0, "parameter", "viscous friction at joint 1", "N.m.s/rad", minimum=0.0)
-        self.real("b2", 0.0, "parameter", "viscous friction at joint 2", "N.m.s/rad", minimum=0.0)
+        for name, unit, text in dyn.PHYSICAL + dyn.FRICTION:   # min 0: m, l, I must be > 0; g, b1, b2 >= 0
+            self.real(name, dyn.PAPER_PARAMETERS.get(name, 0.0), "parameter", text, unit, minimum=0.0)
         self.real("tau_max", 1000.0, "parameter", "torque limit: tau is clipped to [-tau_max, tau_max]", "N.m",
                   minimum=0.0)
         for name, start, unit in (("q1_0", math.pi / 2, "rad"), ("q2_0", 0.0, "rad"),
@@ -59,11 +51,10 @@ class PendubotPlant(Fmi2Slave):
         return (float(self.q1_0), float(self.q2_0), float(self.qd1_0), float(self.qd2_0))
 
     def _params(self):
-        return dyn.PendubotParameters(self.m1, self.m2, self.l1, self.l2, self.lc1, self.lc2, self.I1, self.I2,
-                                      self.g, self.b1, self.b2)
+        return dyn.parameters_of(self)
 
     def parameter_problems(self):
-        names = [n for n, _, _ in PHYSICAL] + ["b1", "b2", "q1_0", "q2_0", "qd1_0", "qd2_0"]
+        names = [n for n, _, _ in dyn.PHYSICAL + dyn.FRICTION] + ["q1_0", "q2_0", "qd1_0", "qd2_0"]
         problems = dyn.parameter_problems({n: float(getattr(self, n)) for n in names})
         if not (self.tau_max > 0.0):
             problems.append(f"parameter tau_max = {self.tau_max} must be positive")

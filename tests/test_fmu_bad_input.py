@@ -23,24 +23,28 @@ ERROR = 3
 INPUTS = {
     "PendubotPlant": ("tau",),
     "NoiseSource": ("u1", "u2", "u3", "u4"),
-    "KalmanEstimator": ("y1", "y2", "u"),
+    "KalmanEstimator": ("y1", "y2", "y3", "y4", "u"),
+    "ExtendedKalmanEstimator": ("y1", "y2", "y3", "y4", "u"),
     "LqrGain": PLANT_ORDER,
 }
 OUTPUTS = {
     "PendubotPlant": ("q1", "q2", "qd1", "qd2", "energy"),
     "NoiseSource": ("y1", "y2", "y3", "y4"),
     "KalmanEstimator": PAPER_ORDER,
+    "ExtendedKalmanEstimator": PAPER_ORDER,
     "LqrGain": ("tau",),
 }
 GOOD_INPUTS = {
     "PendubotPlant": dict(tau=0.01),
     "NoiseSource": dict(u1=0.1, u2=0.2, u3=0.3, u4=0.4),
-    "KalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, u=0.05),
+    "KalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, y3=0.0, y4=0.0, u=0.05),
+    "ExtendedKalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, y3=0.0, y4=0.0, u=0.05),
     "LqrGain": dict(q1=math.pi / 2 + 0.01, q2=0.0, qd1=0.02, qd2=0.0),
 }
 NOISY = dict(variance1=1e-2, variance2=1e-2, variance3=1e-2, variance4=1e-2)  # so a lost draw would show
 START = {"PendubotPlant": dict(q1_0=math.pi / 2 + 0.05), "NoiseSource": NOISY,
-         "KalmanEstimator": dict(gain_mode=1), "LqrGain": {}}
+         "KalmanEstimator": dict(gain_mode=1), "ExtendedKalmanEstimator": dict(q1_0=math.pi / 2 + 0.1),
+         "LqrGain": {}}
 
 
 def new_messages(fmu, mark):
@@ -132,6 +136,14 @@ PARAMETER_CASES = [  # (model, parameters, key words of the message)
     ("KalmanEstimator", dict(sensors=4, Rn_33=0.0), ["Rn is not positive definite"]),   # the velocity block is used
     ("KalmanEstimator", dict(sensors=4, Rn_34=1e-3), ["Rn is not symmetric", "Rn_43 = 0.0"]),
     ("KalmanEstimator", dict(gain_mode=-1), ["parameter gain_mode = -1"]),
+    ("ExtendedKalmanEstimator", dict(m2=0.0), ["m2 = 0.0 must be positive"]),
+    ("ExtendedKalmanEstimator", dict(b1=-0.1), ["b1 = -0.1 must not be negative"]),
+    ("ExtendedKalmanEstimator", dict(substeps=0), ["substeps = 0", "use 1 to 1000"]),
+    ("ExtendedKalmanEstimator", dict(Rn_22=-0.01), ["Rn is not positive definite"]),
+    ("ExtendedKalmanEstimator", dict(P0_12=1e-3), ["P0 is not symmetric"]),
+    ("ExtendedKalmanEstimator", dict(sensors=1), ["parameter sensors = 1"]),
+    ("ExtendedKalmanEstimator", dict(form=5), ["parameter form = 5"]),
+    ("ExtendedKalmanEstimator", dict(q1_0=math.inf), ["the initial estimate q1_0, qd1_0, q2_0, qd2_0 must be finite"]),
     ("LqrGain", dict(K3=math.nan), ["K1..K4, q1_op and q2_op must be finite"]),
     ("LqrGain", dict(q1_op=math.inf), ["K1..K4, q1_op and q2_op must be finite"]),
     ("LqrGain", dict(tau_max=-1.0), ["tau_max = -1.0", "must be positive"]),
@@ -162,6 +174,8 @@ TUNABLE_CASES = [  # invalid values set during the run, then repaired
     ("NoiseSource", dict(variance4=-1.0), dict(variance4=1e-2), ["variance4 = -1.0", "finite number >= 0"]),
     ("KalmanEstimator", dict(Rn_11=-1e-3), dict(Rn_11=1e-3), ["Rn is not positive definite"]),
     ("KalmanEstimator", dict(Qn_12=1e-6), dict(Qn_12=0.0), ["Qn is not symmetric"]),
+    ("ExtendedKalmanEstimator", dict(m1=-0.1), dict(m1=0.1), ["m1 = -0.1 must be positive"]),
+    ("ExtendedKalmanEstimator", dict(Rn_11=-1e-3), dict(Rn_11=1e-3), ["Rn is not positive definite"]),
     ("LqrGain", dict(tau_max=0.0), dict(tau_max=1000.0), ["tau_max = 0.0", "must be positive"]),
 ]
 
@@ -282,10 +296,13 @@ SURVIVOR = textwrap.dedent(r"""
     from pendubot.fmi.harness import FmuHarness
 
     paths = dict(arg.split("=", 1) for arg in sys.argv[1:])
-    bad_inputs = {"PendubotPlant": "tau", "NoiseSource": "u3", "KalmanEstimator": "y1", "LqrGain": "qd2"}
+    bad_inputs = {"PendubotPlant": "tau", "NoiseSource": "u3", "KalmanEstimator": "y1",
+                  "ExtendedKalmanEstimator": "u", "LqrGain": "qd2"}
     bad_parameters = {"PendubotPlant": dict(I1=-1.0), "NoiseSource": dict(variance1=-1.0),
-                      "KalmanEstimator": dict(P0_33=-1.0, Qn_12=1.0), "LqrGain": dict(K1=math.nan)}
-    outputs = {"PendubotPlant": "q1", "NoiseSource": "y3", "KalmanEstimator": "q1", "LqrGain": "tau"}
+                      "KalmanEstimator": dict(P0_33=-1.0, Qn_12=1.0),
+                      "ExtendedKalmanEstimator": dict(lc2=-1.0, Qn_12=1.0), "LqrGain": dict(K1=math.nan)}
+    outputs = {"PendubotPlant": "q1", "NoiseSource": "y3", "KalmanEstimator": "q1",
+               "ExtendedKalmanEstimator": "qd2", "LqrGain": "tau"}
     statuses = []
     for model, path in paths.items():
         for value in (math.nan, math.inf):

@@ -36,12 +36,14 @@ ANGLES = {
     "PendubotPlant": {"q1", "q2", "q1_0", "q2_0"},
     "NoiseSource": set(),
     "KalmanEstimator": {"y1", "y2", "q1", "q2", "q1_0", "q2_0", "q1_op", "q2_op"},
+    "ExtendedKalmanEstimator": {"y1", "y2", "q1", "q2", "q1_0", "q2_0"},
     "LqrGain": {"q1", "q2", "q1_op", "q2_op"},
 }
 RATES = {
     "PendubotPlant": {"qd1", "qd2", "qd1_0", "qd2_0"},
     "NoiseSource": set(),
     "KalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
+    "ExtendedKalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
     "LqrGain": {"qd1", "qd2"},
 }
 # Output -> the inputs it depends on directly (docs/fmus.md, the tables of each FMU).
@@ -50,6 +52,8 @@ DEPENDENCIES = {
     "NoiseSource": {f"y{i}": [f"u{i}"] for i in range(1, 5)},
     "KalmanEstimator": {**{name: ["y1", "y2", "y3", "y4"] for name in PAPER_ORDER},
                         **{f"var_{name}": [] for name in PAPER_ORDER}},  # P is independent of y
+    "ExtendedKalmanEstimator": {**{name: ["y1", "y2", "y3", "y4"] for name in PAPER_ORDER},
+                                **{f"var_{name}": [] for name in PAPER_ORDER}},  # P is made in doStep
     "LqrGain": {"tau": ["q1", "q2", "qd1", "qd2"]},
 }
 
@@ -393,10 +397,11 @@ INSTANCE_PARAMETERS = {  # two instances per model, with different parameters or
     "PendubotPlant": (dict(q1_0=math.pi / 2 + 0.1), dict(q1_0=math.pi / 2 - 0.1, m2=0.1)),
     "NoiseSource": (dict(seed=1, variance1=1e-2, variance3=1e-2), dict(seed=2, variance1=1e-2, variance3=1e-2)),
     "KalmanEstimator": (dict(gain_mode=0), dict(gain_mode=1, q1_0=math.pi / 2 + 0.05)),
+    "ExtendedKalmanEstimator": (dict(), dict(q1_0=math.pi / 2 + 0.05, m2=0.1)),
     "LqrGain": (dict(), dict(K1=-30.0)),
 }
 WATCH = {"PendubotPlant": PLANT_ORDER, "NoiseSource": ("y1", "y2", "y3", "y4"),
-         "KalmanEstimator": KALMAN_OUTPUTS, "LqrGain": ("tau",)}
+         "KalmanEstimator": KALMAN_OUTPUTS, "ExtendedKalmanEstimator": KALMAN_OUTPUTS, "LqrGain": ("tau",)}
 
 
 def drive(fmu, model, k):
@@ -405,7 +410,7 @@ def drive(fmu, model, k):
         fmu.set(tau=scripted_torque(k) * 0.1)
     elif model == "NoiseSource":
         fmu.set(**{f"u{c + 1}": scripted_signal(k, c) for c in range(4)})
-    elif model == "KalmanEstimator":
+    elif model in ("KalmanEstimator", "ExtendedKalmanEstimator"):
         y1, y2, u = scripted_measurement(k)
         fmu.set(y1=y1, y2=y2, u=u)
     else:

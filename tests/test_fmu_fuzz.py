@@ -60,7 +60,7 @@ EXAMPLES = int(os.environ.get("PENDUBOT_FUZZ_EXAMPLES", DEFAULT_EXAMPLES))
 RANDOM = os.environ.get("PENDUBOT_FUZZ_RANDOM", "1" if EXAMPLES != DEFAULT_EXAMPLES else "0") == "1"
 STEPS_PER_EXAMPLE = int(os.environ.get("PENDUBOT_FUZZ_STEPS", 25))
 TIMEOUT_S = 120 + 2.0 * EXAMPLES  # a hang (e.g. a doStep that never ends) fails the test instead of blocking CI
-MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "LqrGain")
+MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "LqrGain")
 SUMMARY_TAG = "FUZZ-SUMMARY "
 
 # --- the pytest side: one subprocess per FMU ------------------------------------------------------------------
@@ -70,7 +70,7 @@ if __name__ != "__main__":
 
     @pytest.fixture(scope="module")
     def fuzz_runs(built_fmus, tmp_path_factory):
-        """Start the four fuzzers at once (each in its own process); model -> (process, trace file)."""
+        """Start the fuzzers at once (each in its own process); model -> (process, trace file)."""
         folder = tmp_path_factory.mktemp("fuzz")
         runs = {}
         for model in MODELS:
@@ -179,7 +179,11 @@ def legal_values(st):
     lqr = {"q1": around(HALF_PI, 0.5), "q2": around(0.0, 1.0), "qd1": around(0.0, 1.0), "qd2": around(0.0, 1.0),
            "q1_op": around(HALF_PI, 0.1), "q2_op": around(0.0, 0.1), "tau_max": st.floats(0.1, 1000.0)}
     lqr.update({f"K{i}": around(0.0, 100.0) for i in range(1, 5)})
-    return {"PendubotPlant": plant, "NoiseSource": noise, "KalmanEstimator": kalman, "LqrGain": lqr}
+    ekf = {name: kalman[name] for name in kalman if name not in ("gain_mode", "q1_op", "q2_op")}
+    ekf.update({name: plant[name] for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1", "b2")})
+    ekf["substeps"] = st.integers(1, 4)
+    return {"PendubotPlant": plant, "NoiseSource": noise, "KalmanEstimator": kalman, "ExtendedKalmanEstimator": ekf,
+            "LqrGain": lqr}
 
 
 NAN_PROPAGATING = ("NoiseSource", "LqrGain")  # outputs that follow their inputs whatever the phase

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller_src import pendubot_ekf as ekf
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as kd
 from controller_src import pendubot_lqr as lqr
@@ -35,6 +36,9 @@ def scripted_inputs(model):
         "NoiseSource": {f"u{i}": np.sin(t + i) for i in range(1, 5)},
         "KalmanEstimator": {"y1": math.pi / 2 + 0.01 * np.sin(3 * t), "y2": 0.01 * np.cos(2 * t),
                             "u": 0.1 * np.sin(t)},
+        # large angles, where the extended filter's model is far from the linear one
+        "ExtendedKalmanEstimator": {"y1": math.pi / 2 + 0.3 * np.sin(2 * t), "y2": 0.2 * np.cos(1.5 * t),
+                                    "u": 0.1 * np.sin(t)},
         "LqrGain": {"q1": math.pi / 2 + 0.02 * np.sin(t), "q2": 0.01 * np.cos(t), "qd1": 0.02 * np.cos(t),
                     "qd2": -0.01 * np.sin(t)},
     }[model]
@@ -64,24 +68,33 @@ def reference(model):
                 out[f"y{i}"][k] = u[f"u{i}"][uk] + gen.current[i - 1]
             gen.draw([0.0] * 4)
         return out
-    if model == "KalmanEstimator":
+    if model == "KalmanEstimator":   # deviations from the upright point
         f = kf.DiscreteKalmanFilter(kd.AD, kd.BD, kd.QN, kd.RN, [0.0] * 4, kd.P0, M=kd.M)
-        out = {name: np.empty(n) for name in PAPER_ORDER}
-        for k in range(n):
-            uk = k - 1 if k else 0
-            y = [u["y1"][uk] - math.pi / 2, u["y2"][uk]]
-            x = f.estimate(y, "filter")
-            for name, value in zip(PAPER_ORDER, x):
-                out[name][k] = value + UPRIGHT[name]
-            if k < n - 1:
-                f.step([u["y1"][k] - math.pi / 2, u["y2"][k]], float(u["u"][k]))
-        return out
+        return _estimates(f, u, UPRIGHT, lambda y, uk: f.step(y, uk))
+    if model == "ExtendedKalmanEstimator":   # absolute angles
+        f = ekf.ExtendedKalmanFilter(dyn.PendubotParameters.paper(), kd.QN, kd.RN, [math.pi / 2, 0.0, 0.0, 0.0],
+                                     kd.P0)
+        return _estimates(f, u, dict.fromkeys(UPRIGHT, 0.0), lambda y, uk: f.step(y, uk, STEP_S))
     if model == "LqrGain":
         idx = np.concatenate([[0], np.arange(n - 1)])
         tau = [lqr.lqr_torque(lqr.PAPER_K, lqr.deviation(u["q1"][j], u["q2"][j], u["qd1"][j], u["qd2"][j]), 1000.0)
                for j in idx]
         return {"tau": np.array(tau)}
     raise ValueError(f"no cross-check reference for {model}")
+
+
+def _estimates(f, u, offsets, step):
+    """An estimator's filter-form outputs on the grid for the inputs u (importer semantics above)."""
+    n = len(TIME)
+    out = {name: np.empty(n) for name in PAPER_ORDER}
+    for k in range(n):
+        uk = k - 1 if k else 0
+        x = f.estimate([u["y1"][uk] - offsets["q1"], u["y2"][uk] - offsets["q2"]], "filter")
+        for name, value in zip(PAPER_ORDER, x):
+            out[name][k] = value + offsets[name]
+        if k < n - 1:
+            step([u["y1"][k] - offsets["q1"], u["y2"][k] - offsets["q2"]], float(u["u"][k]))
+    return out
 
 
 def _write_csv(path, columns):
