@@ -160,6 +160,52 @@ def test_design_weight_axis_recomputes_the_gain_with_python_control(tmp_path):
                                [-59.8531, -38.7811, -59.8290, -37.1507], rtol=1e-5)
 
 
+def test_design_axes_on_both_estimators_set_their_own_parameters(tmp_path):
+    # the linear filter gets Ad, Bd, M, P0 for its sensors; the extended one Qn, Rn, P0 and the design plant's masses
+    from pendubot.design import lqg as design
+    text = ('base = ["@S/lqg_velocity_sensors.toml", "@S/lqg_ekf.toml"]\n[axes]\n'
+            '"design.Qn" = [[1e-8, 1e-6, 1e-8, 1e-6]]\n"design.plant.m2" = [0.09]\n')
+    linear, extended = (sw.build_scenario(s) for s in sw.expand(sw.load_sweep(write_sweep(tmp_path, text))))
+    kalman = linear.components["kalman"].values
+    assert kalman["sensors"] == 4 and kalman["Qn_22"] == 1e-6 and "M_44" in kalman
+    from plant_src.pendubot_dynamics import PendubotParameters
+    Ad, _ = design.discretize_zoh(*design.linear_model(PendubotParameters.paper(m2=0.09)))
+    M = design.DiscreteKalmanDesign(Ad, np.diag([1e-8, 1e-6, 1e-8, 1e-6]), 1e-3 * np.eye(4), design.C_WITH_VELOCITIES).M
+    np.testing.assert_allclose([[kalman[f"M_{i}{j}"] for j in range(1, 5)] for i in range(1, 5)], M, rtol=1e-12)
+    ekf = extended.components["kalman"].values
+    assert ekf["sensors"] == 2 and ekf["Qn_44"] == 1e-6 and ekf["m2"] == 0.09 and ekf["Rn_22"] == 0.01
+    assert not any(name.startswith(("Ad_", "Bd_", "M_")) for name in ekf)
+
+
+def test_pareto_front_keeps_the_designs_no_other_beats_on_both_counts():
+    from pendubot.sweep.plots import pareto_front
+    points = [("a", 0.9, 2.0), ("b", 0.8, 1.0), ("c", 0.7, 1.5), ("d", 0.9, 3.0), ("e", 0.5, 0.5), ("f", 0.8, 1.0)]
+    assert [p[0] for p in pareto_front(points)] == ["e", "b", "f", "a"]   # c is beaten by b, d by a
+
+
+def test_a_pareto_plot_of_a_design_sweep(tmp_path):
+    text = """
+base = "@S/lqg_velocity_sensors.toml"
+seed = 3
+[experiment]
+stop_s = 0.5
+[axes]
+"design.lqr_Q" = { values = [[0.01, 0.1, 0.01, 1.0], [1.0, 0.1, 1.0, 1.0]], labels = ["paper", "angles x100"] }
+noise_variance = { values = [1e-3, 3e-3], set = ["noise.variance1", "noise.variance2", "noise.variance3", "noise.variance4"] }
+[monte_carlo]
+runs = 3
+seeds = ["noise.seed"]
+[[report.plots]]
+kind = "pareto"
+metrics = ["rms_u"]
+axes = ["noise_variance"]
+file = "pareto.png"
+"""
+    result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", workers=0, progress=False,
+                          log=lambda message: None)
+    assert len(result.table) == 12 and (tmp_path / "out" / "pareto.png") in result.files
+
+
 # --- failures are rows ------------------------------------------------------------------------------------------
 def test_failing_and_timed_out_runs_are_recorded_and_the_others_finish(tmp_path, monkeypatch):
     text = """

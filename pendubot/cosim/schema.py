@@ -13,7 +13,7 @@ from plant_src.pendubot_dynamics import PAPER_PARAMETERS, POSITIVE_PARAMETERS
 MODES = ("sampled-data", "jacobi")
 COMBINE = ("product", "zip", "one_at_a_time")
 OPS = ("set", "add", "scale")
-PLOT_KINDS = ("vs_axis", "region", "mismatch")
+PLOT_KINDS = ("vs_axis", "region", "mismatch", "pareto")
 DISTRIBUTIONS = {  # name -> allowed parameter sets (one of them)
     "uniform": ({"low", "high"}, {"relative"}),
     "normal": ({"mean", "std"}, {"std"}, {"relative_std"}, {"mean", "relative_std"}),

@@ -1,4 +1,5 @@
-"""The [design] block of a scenario turned into FMU parameter values (K; Ad, Bd, Qn, Rn, M, P0), as a pure function.
+"""The [design] block of a scenario turned into FMU parameter values (K; Ad, Bd, Qn, Rn, M, P0, or for the extended
+Kalman filter Qn, Rn, P0 and its model's parameters), as a pure function.
 
     designed = designed_values(scenario)          # {"lqr": {"K1": ..}, "kalman": {"Ad_11": .., ...}}
     scenario = scenario.with_designed(designed)   # values written in the file win over designed ones
@@ -53,12 +54,24 @@ def _designed_values(scenario, d):
         Ad, Bd = lqg.discretize_zoh(A, B, ts)
         kal = lqg.DiscreteKalmanDesign(Ad, Qn, Rn, lqg.measurement_matrix(sensors))
         values = {"sensors": sensors}
-        for name, mat in (("Ad", Ad), ("Qn", Qn), ("Rn", Rn), ("M", kal.M), ("P0", (kal.P + kal.P.T) / 2)):
+        if _model(scenario, d["kalman_component"]) == "ExtendedKalmanEstimator":
+            # its own model is the design plant; P0 is the linear filter's steady covariance (a start near upright)
+            matrices = (("Qn", Qn), ("Rn", Rn), ("P0", (kal.P + kal.P.T) / 2))
+            values.update({name: float(getattr(params, name)) for name in d.get("plant", {})})
+        else:
+            matrices = (("Ad", Ad), ("Qn", Qn), ("Rn", Rn), ("M", kal.M), ("P0", (kal.P + kal.P.T) / 2))
+            values.update({f"Bd_{i + 1}": float(Bd[i, 0]) for i in range(4)})
+        for name, mat in matrices:
             values.update({f"{name}_{i + 1}{j + 1}": float(mat[i, j]) for i in range(mat.shape[0])
                            for j in range(mat.shape[1])})
-        values.update({f"Bd_{i + 1}": float(Bd[i, 0]) for i in range(4)})
         designed[d["kalman_component"]] = values
     return designed
+
+
+def _model(scenario, component):
+    """The model name of a component's FMU (the estimator may be the linear or the extended Kalman filter)."""
+    from pendubot.cosim.instances import described
+    return described(scenario.components[component].fmu).modelName
 
 
 def _matrix(value, n, key, scenario, sizes=None):

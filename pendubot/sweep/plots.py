@@ -7,6 +7,10 @@
                        at their default: combine = "one_at_a_time"), or a success map when the grid is a product
     kind = "mismatch"  parameters = ["plant.m1", "plant.m2"]: Monte Carlo draws in the plane of relative parameter
                        deviations (success / failure) and the success rate against the largest relative deviation
+    kind = "pareto"    metrics = ["rms_u"], axes = [AXIS, ...]: every design (a base and a value of each other axis)
+                       as a point of success rate against the median of the metric, one panel per value of `axes`;
+                       the designs that no other beats on both counts (more success, less of the metric) are joined
+                       and labelled: the Pareto front of success against effort
 
 Without [[report.plots]], one vs_axis figure per axis. `make_plots(table, meta, out_dir)` returns the files written;
 `plot_results(out_dir)` redraws them from a results folder.
@@ -47,9 +51,10 @@ def make_plots(table, meta, out_dir, warn=print):
     files = []
     for i, spec in enumerate(specs):
         kind = spec.get("kind", "vs_axis")
-        draw = {"vs_axis": plot_vs_axis, "region": plot_region, "mismatch": plot_mismatch}.get(kind)
+        draw = {"vs_axis": plot_vs_axis, "region": plot_region, "mismatch": plot_mismatch,
+                "pareto": plot_pareto}.get(kind)
         if draw is None:
-            raise ValueError(f"[[report.plots]] kind = {kind!r}; use vs_axis, region or mismatch")
+            raise ValueError(f"[[report.plots]] kind = {kind!r}; use vs_axis, region, mismatch or pareto")
         default_name = f"vs_axis_{spec.get('x') or meta['axes'][0]['name']}.png" if kind == "vs_axis" else f"{kind}.png"
         name = spec.get("file") or default_name
         path = Path(out_dir) / name
@@ -334,6 +339,57 @@ def plot_mismatch(rows, meta, spec):
                        marker=MARKERS[k % len(MARKERS)], label=text)
     _success_panel(panel, f"largest relative deviation of {', '.join(parameters)} from nominal [percent] "
                           f"(bins of {100 * width:g})", "success rate (95 percent interval)")
+    return _finish(fig, spec, meta)
+
+
+def pareto_points(rows, meta, metric, panel_axes=()):
+    """{panel key: [(label, success rate, median metric, runs, base)]} per design; panel key: the values of
+    panel_axes; label: the base's label and the design's values of the other axes."""
+    labels = _labels(meta)
+    panels = {}
+    for r in rows:
+        panels.setdefault(tuple(r.get(f"axis.{a}") for a in panel_axes), []).append(r)
+    out = {}
+    for key, mine in panels.items():
+        for _, _, design in _groups(mine, meta, exclude=panel_axes):
+            first = design[0]
+            values = [first.get(f"axis.{a['name']}") for a in meta["axes"] if a["name"] not in panel_axes]
+            text = labels[first["base"]] + "".join(f" / {_fmt(v)}" for v in values)
+            measured = [r[f"metric.{metric}"] for r in design
+                        if r["status"] == "ok" and r.get(f"metric.{metric}") is not None]
+            rate = sum(bool(r["success"]) for r in design) / len(design)
+            median = float(np.median(measured)) if measured else math.nan
+            out.setdefault(key, []).append((text, rate, median, len(design), first["base"]))
+    return out
+
+
+def pareto_front(points):
+    """The points no other beats on both counts (a success rate at least as high and a metric at most as high,
+    one of them strictly), ordered by the metric."""
+    def beaten(p):
+        return any(q[1] >= p[1] and q[2] <= p[2] and (q[1] > p[1] or q[2] < p[2]) for q in points)
+    return sorted((p for p in points if not math.isnan(p[2]) and not beaten(p)), key=lambda p: p[2])
+
+
+def plot_pareto(rows, meta, spec):
+    plt = _pyplot()
+    metric = (spec.get("metrics") or ["rms_u"])[0]
+    panel_axes = tuple(spec.get("axes", ()))
+    panels = pareto_points(rows, meta, metric, panel_axes)
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 5.5), squeeze=False)
+    labels = _labels(meta)
+    for panel, (key, points) in zip(axes[0], panels.items()):
+        for k, base in enumerate(meta["bases"]):
+            mine = [p for p in points if p[4] == base]
+            panel.scatter([p[2] for p in mine], [p[1] for p in mine], s=18, marker=MARKERS[k % len(MARKERS)],
+                          alpha=0.6, label=labels[base])
+        front = pareto_front(points)
+        panel.plot([p[2] for p in front], [p[1] for p in front], color="black", lw=1, label="Pareto front")
+        for p in front:
+            panel.annotate(p[0], (p[2], p[1]), fontsize=6, xytext=(4, -8), textcoords="offset points")
+        panel.set_xscale("log")
+        panel.set_title(", ".join(f"{a} = {_fmt(v)}" for a, v in zip(panel_axes, key)) or "all", fontsize=9)
+        _success_panel(panel, f"median {METRIC_LABELS.get(metric, metric)}", "success rate")
     return _finish(fig, spec, meta)
 
 
