@@ -11,6 +11,8 @@ with velocity sensors, [q1, q2, qd1, qd2]. At communication point k, with the st
     order RK4 has. Qn is the process-noise covariance per communication step, as in the linear filter.
 Near the upright point, at rest, this is the linear filter with the time-varying gain (A is the paper's A there).
 """
+import math
+
 from . import pendubot_dynamics as dyn
 from . import pendubot_kalman as kf
 
@@ -31,11 +33,12 @@ def plant_order(x):
 
 class ExtendedKalmanFilter(kf.DiscreteKalmanFilter):
     """The linear filter's measurement update and bookkeeping (estimate, covariance, snapshot, state), with the
-    nonlinear time update above. params: PendubotParameters of the model the filter assumes."""
+    nonlinear time update above. params: PendubotParameters of the model the filter assumes; trig: math (floats,
+    in the FMU) or numpy (arrays of runs, in the batch engine)."""
 
-    def __init__(self, params, Qn, Rn, x0, P0, substeps=2):
+    def __init__(self, params, Qn, Rn, x0, P0, substeps=2, trig=math):
         super().__init__(None, None, Qn, Rn, x0, P0, gain_mode="time_varying")
-        self.params, self.substeps = params, substeps
+        self.params, self.substeps, self.trig = params, substeps, trig
 
     def set_model(self, params, Qn, Rn):
         self.P   # (nothing is pending: the gain is time-varying)
@@ -47,8 +50,8 @@ class ExtendedKalmanFilter(kf.DiscreteKalmanFilter):
         x_post = self.a_posteriori(y)
         P_post = self._posterior_covariance()
         s = plant_order(x_post)
-        A, _ = dyn.jacobian(self.params, s, u)
+        A, _ = dyn.jacobian(self.params, s, u, self.trig)
         F = transition_matrix(A, h)
-        q1, q2, qd1, qd2 = dyn.integrate(self.params, s, u, h, self.substeps)
+        q1, q2, qd1, qd2 = dyn.integrate(self.params, s, u, h, self.substeps, self.trig)
         self.x = [q1, qd1, q2, qd2]
         self.P = kf.matadd(kf.matmul(kf.matmul(F, P_post), kf.transpose(F)), self.Qn)

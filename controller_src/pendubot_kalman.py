@@ -38,19 +38,19 @@ def matadd(a, b):
 
 
 def inverse(a):
-    """Inverse of a small nonsingular matrix: closed form for 2x2, else Gauss-Jordan with partial pivoting."""
+    """Inverse of a small symmetric positive-definite matrix (an innovation covariance C P C' + Rn): closed form for
+    2x2, else Gauss-Jordan elimination, which needs no pivoting for such a matrix. Entries may be numpy arrays (one
+    value per run in the batch engine): nothing here branches on a value."""
     n = len(a)
     if n == 2:
         det = a[0][0] * a[1][1] - a[0][1] * a[1][0]
         return [[a[1][1] / det, -a[0][1] / det], [-a[1][0] / det, a[0][0] / det]]
     work = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
     for col in range(n):
-        pivot = max(range(col, n), key=lambda r: abs(work[r][col]))
-        work[col], work[pivot] = work[pivot], work[col]
         scale = work[col][col]
         work[col] = [v / scale for v in work[col]]
         for r in range(n):
-            if r != col and work[r][col] != 0.0:
+            if r != col:
                 f = work[r][col]
                 work[r] = [v - f * w for v, w in zip(work[r], work[col])]
     return [row[n:] for row in work]

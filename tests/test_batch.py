@@ -47,6 +47,12 @@ def run_batch(runs):
     # the filter's matrices differ between runs, with the time-varying gain (the covariance made at every step)
     ("lqg.toml", [{"noise.seed": s, "kalman.gain_mode": 1, "kalman.Rn_11": r} for s, r in [(1, 1e-3), (2, 3e-3)]]),
     ("lqg.toml", [{"noise.seed": 3, "kalman.M_11": m} for m in (0.002, 0.004)]),
+    # velocity sensors: the steady 4x4 gain, and the time-varying one (a 4x4 innovation covariance inverted)
+    ("lqg_velocity_sensors.toml", [{"noise.seed": s} for s in (1, 2)]),
+    ("lqg_velocity_sensors.toml", [{"noise.seed": s, "kalman.gain_mode": 1, "kalman.Rn_33": r}
+                                   for s, r in [(3, 1e-3), (4, 2e-3)]]),
+    # the extended Kalman filter, with per-run model masses (its lumped constants differ between runs)
+    ("lqg_ekf.toml", [{"noise.seed": s, "kalman.m2": m} for s, m in [(1, 0.08), (2, 0.09), (3, 0.07)]]),
 ])
 def test_every_signal_of_every_run_is_the_fmus_to_the_bit(name, settings):
     runs = scenarios(name, settings)

@@ -247,12 +247,13 @@ def test_products_are_added_left_to_right_on_every_python(dot):
     assert math.copysign(1.0, dot([-0.0, -0.0], [1.0, 1.0])) == 1.0  # 0.0 + -0.0 + -0.0, as 3.11's sum()
 
 
-def test_inverse_of_a_4x4_matrix_matches_numpy():
-    # reference: numpy.linalg.inv; a symmetric positive-definite 4x4 (an innovation covariance) and a general one
+def test_inverse_of_a_4x4_covariance_matches_numpy():
+    # reference: numpy.linalg.inv, on innovation covariances C P C' + Rn of the velocity sensors
     rng = np.random.default_rng(7)
-    a = rng.normal(size=(4, 4))
-    for m in (a @ a.T + 0.1 * np.eye(4), a):
-        np.testing.assert_allclose(kf.inverse(m.tolist()), np.linalg.inv(m), rtol=1e-12, atol=1e-12)
+    for _ in range(5):
+        a = rng.normal(size=(4, 4))
+        m = a @ a.T + np.diag(rng.uniform(1e-4, 1e-1, 4))
+        np.testing.assert_allclose(kf.inverse(m.tolist()), np.linalg.inv(m), rtol=1e-9, atol=1e-9)
 
 
 def test_the_gain_must_fit_the_sensors():

@@ -1,4 +1,4 @@
-"""The four FMUs of this project as batch components: each holds one value per run (a float or int when every run
+"""The FMUs of this project as batch components: each holds one value per run (a float or int when every run
 has the same, else a numpy array across runs) and runs its FMU's own plain modules on them, with numpy for the
 elementwise functions. They mirror the FMU adapters (plant_src/, controller_src/): the same outputs, the same
 order of operations, the same checks. Parameter checks are the adapters' own: a scalar instance of the adapter
@@ -13,6 +13,7 @@ from importlib import import_module
 
 import numpy as np
 
+from controller_src import pendubot_ekf as ekf
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_lqr as lqr
 from pendubot.batch.normals import standard_normals
@@ -60,6 +61,15 @@ class Judge:
                 setattr(self.slave, name, value)
             self.cache[key] = self.slave.parameter_problems()
         return self.cache[key]
+
+
+def lumped_parameters(component):
+    """A component's model parameters (m1 .. b2) as the lumped constants of each run, computed on floats as the FMU
+    computes them, then put side by side."""
+    names = component.PHYSICAL
+    runs = range(component.runs) if any(isinstance(component.v[n], np.ndarray) for n in names) else [0]
+    per_run = [dyn.PendubotParameters(*(values[n] for n in names)) for values in map(component.run_values, runs)]
+    return _side_by_side(per_run, ("beta1", "beta2", "beta3", "beta4", "beta5", "g", "b1", "b2"))
 
 
 class BatchComponent:
@@ -134,7 +144,7 @@ class BatchComponent:
 class BatchPlant(BatchComponent):
     model = "PendubotPlant"
     STATE = ("q1", "q2", "qd1", "qd2")
-    PHYSICAL = ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1", "b2")
+    PHYSICAL = tuple(name for name, _, _ in dyn.PHYSICAL + dyn.FRICTION)
 
     def start(self):
         self.s = tuple(np.broadcast_to(np.asarray(self.v[f"{n}_0"], dtype=np.float64), (self.runs,)).copy()
@@ -148,12 +158,8 @@ class BatchPlant(BatchComponent):
 
     @property
     def p(self):
-        """The lumped constants of each run, computed on floats as the FMU computes them, then put side by side."""
         if self._p is None:
-            names = self.PHYSICAL
-            runs = range(self.runs) if any(isinstance(self.v[n], np.ndarray) for n in names) else [0]
-            per_run = [dyn.PendubotParameters(*(values[n] for n in names)) for values in map(self.run_values, runs)]
-            self._p = _side_by_side(per_run, ("beta1", "beta2", "beta3", "beta4", "beta5", "g", "b1", "b2"))
+            self._p = lumped_parameters(self)
         return self._p
 
     def output(self, name):
@@ -201,9 +207,8 @@ class BatchNoise(BatchComponent):
         return bad
 
 
-class BatchKalman(BatchComponent):
-    model = "KalmanEstimator"
-    MATRICES = {"Ad": (4, 4), "Bd": (4, 1), "Qn": (4, 4), "Rn": (4, 4), "M": (4, 4), "P0": (4, 4)}
+class BatchEstimator(BatchComponent):
+    """What the two estimators share, as their FMUs do (pendubot_estimator_slave)."""
     STATE = ("q1", "qd1", "q2", "qd2")
 
     def matrix(self, key):
@@ -211,28 +216,27 @@ class BatchKalman(BatchComponent):
         names = [[f"{key}_{i + 1}{j + 1}" if cols > 1 else f"{key}_{i + 1}" for j in range(cols)] for i in range(rows)]
         return [[self.v[n] for n in row] for row in names]   # entries may differ between runs (arrays)
 
+    def offsets(self):
+        return 0.0, 0.0
+
+    def measured_rn(self):
+        return [row[:self.sensors] for row in self.matrix("Rn")[:self.sensors]]
+
     def start(self):
         v = self.v
-        x0 = [v["q1_0"] - v["q1_op"], v["qd1_0"], v["q2_0"] - v["q2_op"], v["qd2_0"]]
+        q1_op, q2_op = self.offsets()
+        x0 = [v["q1_0"] - q1_op, v["qd1_0"], v["q2_0"] - q2_op, v["qd2_0"]]
         self.sensors = self.integer("sensors")
-        Rn, M = self.blocks()
-        self.filter = kf.DiscreteKalmanFilter(self.matrix("Ad"), self.matrix("Bd"), self.matrix("Qn"), Rn, x0,
-                                              self.matrix("P0"), M=M, gain_mode=kf.GAIN_MODES[self.integer("gain_mode")])
+        self.filter = self.new_filter(x0)
         self.form = kf.FORMS[self.integer("form")]
         self.estimate = None
 
-    def blocks(self):
-        return kf.sensor_blocks(self.matrix("Rn"), self.matrix("M"), self.sensors)
-
     def measurement(self):
-        """y in deviation coordinates, as the FMU's _measurement."""
+        """y as the filter takes it, as the FMU's measurement()."""
         v = self.v
-        y = [v["y1"] - v["q1_op"], v["y2"] - v["q2_op"]]
+        q1_op, q2_op = self.offsets()
+        y = [v["y1"] - q1_op, v["y2"] - q2_op]
         return y + [v["y3"], v["y4"]] if self.sensors == 4 else y
-
-    def retune(self):
-        self.filter.set_model(self.matrix("Ad"), self.matrix("Bd"), self.matrix("Qn"), *self.blocks())
-        self.estimate = None
 
     def set(self, name, value):
         super().set(name, value)
@@ -243,19 +247,60 @@ class BatchKalman(BatchComponent):
             P = self.filter.covariance(self.form)
             return P[self.STATE.index(name[4:])][self.STATE.index(name[4:])]
         if self.estimate is None:
-            v = self.v
+            q1_op, q2_op = self.offsets()
             x = self.filter.estimate(self.measurement(), self.form)
-            self.estimate = (x[0] + v["q1_op"], x[1], x[2] + v["q2_op"], x[3])
+            self.estimate = (x[0] + q1_op, x[1], x[2] + q2_op, x[3])
         return self.estimate[self.STATE.index(name)]
 
     def advance(self, t, h):
         v = self.v
         bad = nonfinite(v["y1"], v["y2"], v["y3"], v["y4"], v["u"])
-        self.filter.step(self.measurement(), v["u"])
+        with np.errstate(all="ignore"):   # a run whose estimate overflows is refused, as the FMU refuses it
+            self.step_filter(self.measurement(), v["u"], h)
         self.estimate = None
         f = self.filter   # as the FMU: the covariance is checked when it is current (see its advance)
         covariance = [p for row in f.P for p in row] if f.covariance_is_current() else []
         return bad | nonfinite(*f.x, *covariance)
+
+
+class BatchKalman(BatchEstimator):
+    model = "KalmanEstimator"
+    MATRICES = {"Ad": (4, 4), "Bd": (4, 1), "Qn": (4, 4), "Rn": (4, 4), "M": (4, 4), "P0": (4, 4)}
+
+    def offsets(self):
+        return self.v["q1_op"], self.v["q2_op"]
+
+    def blocks(self):
+        return kf.sensor_blocks(self.matrix("Rn"), self.matrix("M"), self.sensors)
+
+    def new_filter(self, x0):
+        Rn, M = self.blocks()
+        return kf.DiscreteKalmanFilter(self.matrix("Ad"), self.matrix("Bd"), self.matrix("Qn"), Rn, x0,
+                                       self.matrix("P0"), M=M, gain_mode=kf.GAIN_MODES[self.integer("gain_mode")])
+
+    def retune(self):
+        self.filter.set_model(self.matrix("Ad"), self.matrix("Bd"), self.matrix("Qn"), *self.blocks())
+        self.estimate = None
+
+    def step_filter(self, y, u, h):
+        self.filter.step(y, u)
+
+
+class BatchExtendedKalman(BatchEstimator):
+    model = "ExtendedKalmanEstimator"
+    MATRICES = {"Qn": (4, 4), "Rn": (4, 4), "P0": (4, 4)}
+    PHYSICAL = tuple(name for name, _, _ in dyn.PHYSICAL + dyn.FRICTION)
+
+    def new_filter(self, x0):
+        return ekf.ExtendedKalmanFilter(lumped_parameters(self), self.matrix("Qn"), self.measured_rn(), x0,
+                                        self.matrix("P0"), self.integer("substeps"), np)
+
+    def retune(self):
+        self.filter.set_model(lumped_parameters(self), self.matrix("Qn"), self.measured_rn())
+        self.estimate = None
+
+    def step_filter(self, y, u, h):
+        self.filter.step(y, u, h)
 
 
 class BatchLqr(BatchComponent):
@@ -271,7 +316,7 @@ class BatchLqr(BatchComponent):
         return nonfinite(v["q1"], v["q2"], v["qd1"], v["qd2"])
 
 
-COMPONENTS = {cls.model: cls for cls in (BatchPlant, BatchNoise, BatchKalman, BatchLqr)}
+COMPONENTS = {cls.model: cls for cls in (BatchPlant, BatchNoise, BatchKalman, BatchExtendedKalman, BatchLqr)}
 
 
 class _Values:

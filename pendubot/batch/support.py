@@ -22,7 +22,7 @@ def unsupported(scenario):
         instances[name] = Instance(name, component.fmu)
         model = instances[name].description.modelName
         if model not in COMPONENTS:
-            return f"component {name} ({component.fmu.name}) is {model!r}, not one of this project's FMUs"
+            return f"component {name} ({component.fmu.name}) is {model!r}, which the batch engine has no model of"
         if not bundles_these_sources(component.fmu, model):
             return (f"component {name} ({component.fmu.name}) was not built from this checkout's sources (rebuild it "
                     "with `pendubot build`)")
