@@ -180,7 +180,9 @@ def plot_vs_axis(rows, meta, spec):
         rate = [stats[x][1] / stats[x][0] for x in xs]
         lo_hi = [wilson(stats[x][1], stats[x][0]) for x in xs]
         err = _error_bars(rate, lo_hi)
-        panels[0].errorbar(pos, rate, yerr=err, marker=MARKERS[k % len(MARKERS)], capsize=3, label=labels[base])
+        color = f"C{k % 10}"   # one color per base in every panel, also where a base has no value of a metric
+        panels[0].errorbar(pos, rate, yerr=err, marker=MARKERS[k % len(MARKERS)], capsize=3, label=labels[base],
+                           color=color)
         for panel, metric in zip(panels[1:], metrics):
             med, q1, q3, px = [], [], [], []
             for x, p in zip(xs, pos):
@@ -192,8 +194,8 @@ def plot_vs_axis(rows, meta, spec):
                     q1.append(float(np.percentile(values, 25)))
                     q3.append(float(np.percentile(values, 75)))
             if px:
-                line, = panel.plot(px, med, marker=MARKERS[k % len(MARKERS)], label=labels[base])
-                panel.fill_between(px, q1, q3, alpha=0.2, color=line.get_color())
+                panel.plot(px, med, marker=MARKERS[k % len(MARKERS)], label=labels[base], color=color)
+                panel.fill_between(px, q1, q3, alpha=0.2, color=color)
     panels[0].set_ylabel("success rate (95 percent interval)")
     panels[0].set_ylim(-0.03, 1.03)
     for panel, metric in zip(panels[1:], metrics):

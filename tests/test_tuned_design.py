@@ -1,0 +1,57 @@
+"""The recommended design (scenarios/lqg_tuned.toml) against the LQR on noisy states, on a fixed-seed sample.
+
+Reference: the issue's acceptance claim, checked on a sample here and on 200 seeds per cell in
+scenarios/sweeps/lqg_tuned_noise.toml (docs/design.md, "A tuned LQG"): at the paper's noise variance 0.001 the
+tuned LQG succeeds at least as often as the LQR on noisy states, with the paper's K and with the tuned K, at RMS
+torque at least 4 times lower.
+
+The sample: N = 100 noise seeds, the same for every design (common random numbers). A success rate measured on N
+runs has a standard error of at most sqrt(p (1 - p) / N); for the difference of two rates near p = 0.9 (what both
+reach at this noise) it is at most sqrt(2 * 0.9 * 0.1 / N) = 0.042 (smaller with common seeds, which correlate
+the two). "At least as often" is checked as: tuned rate >= LQR rate - 2 * 0.042 (two standard errors). The paper's
+LQG (rate about 0.5 here) must fail that same check, so the check can tell a better design from a worse one.
+"""
+import numpy as np
+import pytest
+
+from pendubot import ROOT
+from pendubot import sweep as sw
+
+N = 100
+TOLERANCE = 2 * np.sqrt(2 * 0.9 * 0.1 / N)   # two standard errors of a difference of success rates near 0.9
+SWEEP = """
+title = "tuned design against the LQR on noisy states"
+base = ["@S/lqr_noisy.toml", "@S/lqr_noisy_tuned.toml", "@S/lqg.toml", "@S/lqg_tuned.toml"]
+seed = 99
+[monte_carlo]
+runs = %d
+seeds = ["noise.seed"]
+""" % N
+
+
+@pytest.fixture(scope="module")
+def sample(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tuned")
+    path = folder / "sample.toml"
+    path.write_text(SWEEP.replace("@S", str(ROOT / "scenarios")))
+    result = sw.run_sweep(path, out_dir=folder / "out", workers=0, progress=False, plots=False,
+                          log=lambda message: None)
+    rows = result.table.to_pylist()
+    out = {}
+    for base in ("lqr_noisy", "lqr_noisy_tuned", "lqg", "lqg_tuned"):
+        mine = [r for r in rows if r["base"] == base]
+        assert len(mine) == N and all(r["verified"] is not False for r in mine)
+        out[base] = (np.mean([r["success"] for r in mine]), np.median([r["metric.rms_u"] for r in mine]))
+    return out
+
+
+@pytest.mark.parametrize("lqr", ["lqr_noisy", "lqr_noisy_tuned"], ids=["paper_K", "tuned_K"])
+def test_the_tuned_lqg_succeeds_as_often_as_the_lqr_on_noisy_states_at_a_quarter_of_the_torque(sample, lqr):
+    tuned_rate, tuned_torque = sample["lqg_tuned"]
+    lqr_rate, lqr_torque = sample[lqr]
+    assert tuned_rate >= lqr_rate - TOLERANCE, (tuned_rate, lqr_rate, TOLERANCE)
+    assert lqr_torque >= 4 * tuned_torque, (lqr_torque, tuned_torque)
+
+
+def test_the_papers_lqg_fails_the_same_check(sample):
+    assert sample["lqg"][0] < sample["lqr_noisy"][0] - TOLERANCE, (sample["lqg"], sample["lqr_noisy"])
