@@ -10,7 +10,7 @@ from fmpy.util import read_ref_opt_file
 
 from pendubot.build import crosscheck
 
-MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "LqrGain")
+MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "LqrGain")
 
 
 def simulate_and_record(repo, model):
@@ -38,4 +38,4 @@ def test_vendor_repo_validates(built_fmus, tmp_path):
         assert (crosscheck.model_dir(repo, model) / f"{model}_in.csv").is_file()
         simulate_and_record(repo, model)
     fmu_count, result_count, problems = validate_repo(str(repo))
-    assert (fmu_count, result_count, problems) == (4, 4, [])
+    assert (fmu_count, result_count, problems) == (len(MODELS), len(MODELS), [])

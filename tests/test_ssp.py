@@ -11,6 +11,7 @@ exports (pendubot/interop/libcosim.py).
   0.01 in the last bits for some k).
 """
 import copy
+import functools
 import zipfile
 from dataclasses import replace
 from pathlib import Path
@@ -100,9 +101,10 @@ def test_export_validates_and_binds_every_designed_value(exported, name):
         for var_name, value in comp.values.items():
             number = float(bound[var_name])
             assert number == value, f"{comp_name}.{var_name}: bound {bound[var_name]}, scenario {value!r}"
-    if "lqg" in name:
+    if "lqg" in name:   # the designed filter's parameters: the linear filter's model and gain, or the EKF's noise
         kalman = {p.get("name") for p in components["kalman"].iterfind(".//ssv:Parameter", NSMAP)}
-        assert {"Ad_11", "Bd_4", "M_42", "P0_44", "Qn_11", "Rn_22"} <= kalman
+        designed = {"P0_44", "Qn_11", "Rn_22"} | (set() if "ekf" in name else {"Ad_11", "Bd_4", "M_42"})
+        assert designed <= kalman
     lqr = {p.get("name") for p in components["lqr"].iterfind(".//ssv:Parameter", NSMAP)}
     assert {"K1", "K2", "K3", "K4"} <= lqr
     connections = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
@@ -227,6 +229,20 @@ def test_libcosim_equals_our_jacobi_mode(exported, libcosim, name):
     # the default sampled-data mode has no delay per connection: far from libcosim
     sampled = run_scenario(ROOT / "scenarios" / f"{name}.toml", **QUIET)
     assert float(np.max(np.abs(signals["plant.q1"] - sampled.signals["plant.q1"]))) > 1e-3
+
+
+@pytest.mark.parametrize("name", ["lqg_velocity_sensors", "lqg_ekf"])
+def test_libcosim_runs_the_velocity_sensors_and_the_ekf_as_our_jacobi_mode(libcosim, name, tmp_path):
+    # with the paper's K, at low noise (1e-5): these loops also balance with the Jacobi mode's delays (one step per
+    # connection, four around the loop; the tuned designs do not: docs/design.md)
+    quiet = [(f"variance{i} = 0.001", f"variance{i} = 1e-5") for i in range(1, 5)]
+    path = _scenario_copy(tmp_path, name, lambda t: functools.reduce(lambda s, r: s.replace(*r), quiet, t))
+    jacobi = run_scenario(path, mode="jacobi", **QUIET)
+    assert jacobi.status == "ok" and jacobi.metrics["balanced"], jacobi.error
+    ssp = export_ssp(path, tmp_path / f"{name}.ssp", **QUIET)
+    time, signals = libcosim.run_ssp_in_libcosim(ssp, 4.0, 0.01, list(jacobi.signals))
+    worst = max(float(np.max(np.abs(signals[n] - jacobi.signals[n]))) for n in jacobi.signals)
+    assert worst < 1e-9, f"libcosim and our Jacobi mode differ by {worst}"
 
 
 def test_libcosim_only_warns_about_a_misspelt_parameter(exported, libcosim, tmp_path):
