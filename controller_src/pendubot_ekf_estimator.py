@@ -33,7 +33,7 @@ class ExtendedKalmanEstimator(Fmi2Slave):
         return dyn.parameters_of(self)
 
     def model_problems(self):
-        problems = dyn.parameter_problems({n: float(getattr(self, n)) for n, _, _ in dyn.PHYSICAL + dyn.FRICTION})
+        problems = dyn.parameter_problems({n: float(getattr(self, n)) for n in dyn.MODEL_PARAMETERS})
         if not 1 <= int(self.substeps) <= MAX_SUBSTEPS:
             problems.append(f"parameter substeps = {self.substeps}; use 1 to {MAX_SUBSTEPS}")
         return problems

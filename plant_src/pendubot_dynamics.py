@@ -28,6 +28,7 @@ PHYSICAL = (("m1", "kg", "mass of link 1"), ("m2", "kg", "mass of link 2"),   # 
             ("I2", "kg.m2", "moment of inertia of link 2 about its centre of mass"),
             ("g", "m/s2", "gravitational acceleration"))
 FRICTION = (("b1", "N.m.s/rad", "viscous friction at joint 1"), ("b2", "N.m.s/rad", "viscous friction at joint 2"))
+MODEL_PARAMETERS = tuple(name for name, _, _ in PHYSICAL + FRICTION)   # PendubotParameters' arguments, in order
 
 
 class PendubotParameters:
@@ -52,7 +53,7 @@ class PendubotParameters:
 
 def parameters_of(holder):
     """PendubotParameters from an object with attributes m1 .. g, b1, b2 (an FMU adapter's parameters)."""
-    return PendubotParameters(*(float(getattr(holder, name)) for name, _, _ in PHYSICAL + FRICTION))
+    return PendubotParameters(*(float(getattr(holder, name)) for name in MODEL_PARAMETERS))
 
 
 def parameter_problems(values):

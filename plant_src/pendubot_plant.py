@@ -54,7 +54,7 @@ class PendubotPlant(Fmi2Slave):
         return dyn.parameters_of(self)
 
     def parameter_problems(self):
-        names = [n for n, _, _ in dyn.PHYSICAL + dyn.FRICTION] + ["q1_0", "q2_0", "qd1_0", "qd2_0"]
+        names = dyn.MODEL_PARAMETERS + ("q1_0", "q2_0", "qd1_0", "qd2_0")
         problems = dyn.parameter_problems({n: float(getattr(self, n)) for n in names})
         if not (self.tau_max > 0.0):
             problems.append(f"parameter tau_max = {self.tau_max} must be positive")

@@ -66,7 +66,7 @@ class Judge:
 def lumped_parameters(component):
     """A component's model parameters (m1 .. b2) as the lumped constants of each run, computed on floats as the FMU
     computes them, then put side by side."""
-    names = component.PHYSICAL
+    names = dyn.MODEL_PARAMETERS
     runs = range(component.runs) if any(isinstance(component.v[n], np.ndarray) for n in names) else [0]
     per_run = [dyn.PendubotParameters(*(values[n] for n in names)) for values in map(component.run_values, runs)]
     return _side_by_side(per_run, ("beta1", "beta2", "beta3", "beta4", "beta5", "g", "b1", "b2"))
@@ -144,7 +144,6 @@ class BatchComponent:
 class BatchPlant(BatchComponent):
     model = "PendubotPlant"
     STATE = ("q1", "q2", "qd1", "qd2")
-    PHYSICAL = tuple(name for name, _, _ in dyn.PHYSICAL + dyn.FRICTION)
 
     def start(self):
         self.s = tuple(np.broadcast_to(np.asarray(self.v[f"{n}_0"], dtype=np.float64), (self.runs,)).copy()
@@ -153,7 +152,7 @@ class BatchPlant(BatchComponent):
 
     def set(self, name, value):
         super().set(name, value)
-        if name in self.PHYSICAL:
+        if name in dyn.MODEL_PARAMETERS:
             self._p = None   # the FMU reads its parameters whenever it computes (energy at once, motion at doStep)
 
     @property
@@ -289,7 +288,6 @@ class BatchKalman(BatchEstimator):
 class BatchExtendedKalman(BatchEstimator):
     model = "ExtendedKalmanEstimator"
     MATRICES = {"Qn": (4, 4), "Rn": (4, 4), "P0": (4, 4)}
-    PHYSICAL = tuple(name for name, _, _ in dyn.PHYSICAL + dyn.FRICTION)
 
     def new_filter(self, x0):
         return ekf.ExtendedKalmanFilter(lumped_parameters(self), self.matrix("Qn"), self.measured_rn(), x0,
