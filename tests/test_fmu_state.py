@@ -46,6 +46,10 @@ CASES = {  # id -> (model, parameters, scripted inputs, outputs)
                                    PAPER_ORDER),
     "kalman_time_varying_predictor": ("KalmanEstimator", dict(gain_mode=1, form=1, **P0_WIDE), kalman_inputs,
                                       PAPER_ORDER),
+    "ekf_filter": ("ExtendedKalmanEstimator", dict(form=0, m2=0.09, **P0_WIDE), kalman_inputs,
+                   PAPER_ORDER + tuple(f"var_{name}" for name in PAPER_ORDER)),
+    "ekf_velocity_sensors_predictor": ("ExtendedKalmanEstimator", dict(form=1, sensors=4, **P0_WIDE), kalman_inputs,
+                                       PAPER_ORDER),
     "lqr": ("LqrGain", dict(K2=-40.0), lqr_inputs, ("tau",)),
 }
 

@@ -8,7 +8,8 @@ Reference: fmpy.simulate_fmu on the same FMU with the same input table (output_i
 explicitly). The tools differ only in how they compute the communication step: fmi-sim and the C host pass
 h = 0.01 on every call, fmpy passes (k + 1) h - k h, which differs from 0.01 in the last bits, and fmpy
 interpolates the input table itself. The plant integrates over h, so its trajectory differs by rounding
-(measured: 4.2e-14 over 4 s); NoiseSource differs by 3.5e-18, LqrGain and KalmanEstimator not at all.
+(measured: 4.2e-14 over 4 s; the ExtendedKalmanEstimator integrates its model over h too); NoiseSource differs by
+3.5e-18, LqrGain and KalmanEstimator not at all.
 1e-12 allows for that and for nothing else.
 """
 import hashlib
@@ -38,7 +39,7 @@ pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() !=
 STEP_S = 0.01
 N_STEPS = 400                 # 4 s
 TOLERANCE = 1e-12
-MODELS = ("PendubotPlant", "LqrGain", "NoiseSource", "KalmanEstimator")
+MODELS = ("PendubotPlant", "LqrGain", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator")
 
 
 def _scripted_inputs(model):
@@ -51,6 +52,8 @@ def _scripted_inputs(model):
         "NoiseSource": {f"u{i}": 0.1 * i * np.sin((i + 1) * t) for i in range(1, 5)},
         "KalmanEstimator": {"y1": math.pi / 2 + 0.01 * np.cos(2 * t), "y2": 0.005 * np.sin(3 * t),
                             "u": 0.05 * np.sin(t)},
+        "ExtendedKalmanEstimator": {"y1": math.pi / 2 + 0.3 * np.cos(2 * t), "y2": 0.2 * np.sin(3 * t),
+                                    "u": 0.05 * np.sin(t)},
     }[model]
     table = np.zeros(len(t), dtype=[("time", float)] + [(name, float) for name in signals])
     table["time"] = t
