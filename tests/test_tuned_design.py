@@ -1,6 +1,6 @@
 """The recommended design (scenarios/lqg_tuned.toml) against the LQR on noisy states, on a fixed-seed sample.
 
-Reference: the issue's acceptance claim, checked on a sample here and on 200 seeds per cell in
+Reference: the issue's acceptance claim, checked on a sample here and on 500 seeds per cell in
 scenarios/sweeps/lqg_tuned_noise.toml (docs/design.md, "Beyond the paper"): at the paper's noise variance 0.001 the
 tuned LQG succeeds at least as often as the LQR on noisy states, with the paper's K and with the tuned K, at RMS
 torque at least 4 times lower.
