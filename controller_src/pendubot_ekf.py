@@ -41,7 +41,6 @@ class ExtendedKalmanFilter(kf.DiscreteKalmanFilter):
         self.params, self.substeps, self.trig = params, substeps, trig
 
     def set_model(self, params, Qn, Rn):
-        self.P   # (nothing is pending: the gain is time-varying)
         self.params, self.Qn, self.Rn = params, Qn, Rn
         self._gain = self._posterior = None
 

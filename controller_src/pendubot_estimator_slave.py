@@ -106,7 +106,7 @@ class EstimatorSlave(GuardedSlave):
         return int(self.sensors)
 
     def measured_rn(self):
-        return [row[:self.sensor_count()] for row in self.matrix("Rn")[:self.sensor_count()]]
+        return kf.measured_block(self.matrix("Rn"), self.sensor_count())
 
     def measurement(self):
         q1_op, q2_op = self.offsets()

@@ -61,9 +61,14 @@ def selection(sensors):
     return [[1.0 if j == MEASURED[i] else 0.0 for j in range(4)] for i in range(sensors)]
 
 
+def measured_block(Rn, sensors):
+    """The part of a 4x4 Rn (the FMU's parameters) that `sensors` measured states use."""
+    return [list(row[:sensors]) for row in Rn[:sensors]]
+
+
 def sensor_blocks(Rn, M, sensors):
     """The parts of a 4x4 Rn and a 4x4 M (the FMU's parameters) that `sensors` measured states use."""
-    return [list(row[:sensors]) for row in Rn[:sensors]], [list(row[:sensors]) for row in M]
+    return measured_block(Rn, sensors), [list(row[:sensors]) for row in M]
 
 
 def identity(n):

@@ -219,7 +219,7 @@ class BatchEstimator(BatchComponent):
         return 0.0, 0.0
 
     def measured_rn(self):
-        return [row[:self.sensors] for row in self.matrix("Rn")[:self.sensors]]
+        return kf.measured_block(self.matrix("Rn"), self.sensors)
 
     def start(self):
         v = self.v

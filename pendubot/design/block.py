@@ -54,12 +54,13 @@ def _designed_values(scenario, d):
         Ad, Bd = lqg.discretize_zoh(A, B, ts)
         kal = lqg.DiscreteKalmanDesign(Ad, Qn, Rn, lqg.measurement_matrix(sensors))
         values = {"sensors": sensors}
+        P0 = (kal.P + kal.P.T) / 2
         if _model(scenario, d["kalman_component"]) == "ExtendedKalmanEstimator":
             # its own model is the design plant; P0 is the linear filter's steady covariance (a start near upright)
-            matrices = (("Qn", Qn), ("Rn", Rn), ("P0", (kal.P + kal.P.T) / 2))
+            matrices = (("Qn", Qn), ("Rn", Rn), ("P0", P0))
             values.update({name: float(getattr(params, name)) for name in d.get("plant", {})})
         else:
-            matrices = (("Ad", Ad), ("Qn", Qn), ("Rn", Rn), ("M", kal.M), ("P0", (kal.P + kal.P.T) / 2))
+            matrices = (("Ad", Ad), ("Qn", Qn), ("Rn", Rn), ("M", kal.M), ("P0", P0))
             values.update({f"Bd_{i + 1}": float(Bd[i, 0]) for i in range(4)})
         for name, mat in matrices:
             values.update({f"{name}_{i + 1}{j + 1}": float(mat[i, j]) for i in range(mat.shape[0])

@@ -17,16 +17,19 @@ import control
 import numpy as np
 import scipy.linalg
 
+from controller_src import pendubot_kalman as kf
 from plant_src import pendubot_dynamics as dyn
 from pendubot.model.paper import PAPER_LQR_Q, PAPER_LQR_R, PAPER_QN, PAPER_RN_FOR_L, TS_S
 
-C_Y = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])     # the paper's sensors: q1, q2
-C_WITH_VELOCITIES = np.vstack([C_Y, [[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]])   # q1, q2, qd1, qd2
-
 
 def measurement_matrix(sensors):
-    """C for 2 measured states (the angles) or 4 (angles, then velocities): the KalmanEstimator's y1 .. y4."""
-    return {2: C_Y, 4: C_WITH_VELOCITIES}[sensors]
+    """C for 2 measured states (the angles) or 4 (angles, then velocities): the KalmanEstimator's y1 .. y4, as the
+    filter itself selects them."""
+    return np.array(kf.selection(sensors))
+
+
+C_Y = measurement_matrix(2)                  # the paper's sensors: q1, q2
+C_WITH_VELOCITIES = measurement_matrix(4)    # q1, q2, qd1, qd2
 
 
 def linear_model(params=None, q1_eq=math.pi / 2, q2_eq=0.0):
