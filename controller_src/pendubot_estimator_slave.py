@@ -1,10 +1,12 @@
-"""What the two estimator FMUs (KalmanEstimator, ExtendedKalmanEstimator) share, so that one is a drop-in for the
-other: the inputs (y1 .. y4, u), the estimate and variance outputs, the initial estimate, the form and sensors
-parameters, Qn, Rn and P0, the checks of those, the caching of the outputs, the step and the FMU state.
+"""What the estimator FMUs (KalmanEstimator, ExtendedKalmanEstimator, AdaptiveKalmanEstimator) share, so that one
+is a drop-in for another: the inputs (y1 .. y4, u), the estimate and variance outputs, the initial estimate, the
+form and sensors parameters, Qn, Rn and P0, the checks of those, the caching of the outputs, the step and the FMU state.
 
 A subclass declares its model's own parameters (declare_model), and says how its filter is made (new_filter), takes
 up changed tunable parameters (apply_parameters) and advances (step_filter); `offsets` is the operating point its
-filter's coordinates are taken from (the linear filter works in deviations from it, the EKF in absolute angles).
+filter's coordinates are taken from (the linear filters work in deviations from it, the EKF in absolute angles);
+x0 may append states of the subclass's own (the adaptive filter's mass ratios), which the estimate carries after
+the four of x.
 """
 import math
 
@@ -33,7 +35,7 @@ def padded(block, rows, cols, diagonal=0.0):
 
 
 def noise_matrices(defaults):
-    """Qn, Rn and P0 as both estimators declare them: name -> (element names, default, description)."""
+    """Qn, Rn and P0 as the estimators declare them: name -> (element names, default, description)."""
     return {
         "Qn": (matrix_names("Qn", 4, 4), defaults.QN, "process-noise covariance per step (symmetric, >= 0)"),
         "Rn": (matrix_names("Rn", 4, 4), padded(defaults.RN, 4, 4, VELOCITY_RN),
@@ -99,6 +101,7 @@ class EstimatorSlave(GuardedSlave):
         return [[float(getattr(self, name)) for name in row] for row in self.MATRICES[key][0]]
 
     def x0(self):
+        """The filter's initial estimate (a subclass may append states of its own)."""
         q1_op, q2_op = self.offsets()
         return [self.q1_0 - q1_op, self.qd1_0, self.q2_0 - q2_op, self.qd2_0]
 
@@ -121,13 +124,14 @@ class EstimatorSlave(GuardedSlave):
         return kf.FORMS[form] if valid else None
 
     def _absolute(self, x):
+        """The estimate in absolute angles; a filter's states beyond the four of x pass through."""
         q1_op, q2_op = self.offsets()
-        return (x[0] + q1_op, x[1], x[2] + q2_op, x[3])
+        return (x[0] + q1_op, x[1], x[2] + q2_op, x[3], *x[4:])
 
     def _estimate(self):
         """Absolute-angle estimate for the current inputs, computed once per (inputs, step)."""
         if self._form() is None:
-            return (math.nan,) * 4
+            return (math.nan,) * len(self.x0())
         if self._filter is None:  # before initialization: the initial estimate (not cached: q1_0 ... may change)
             return self._absolute(self.x0())
         key = (self.y1, self.y2, self.y3, self.y4, *self.offsets(), self._next_time)
@@ -201,12 +205,13 @@ class EstimatorSlave(GuardedSlave):
         if state is None:
             self._filter = None
         else:
+            n = len(self.x0())
             if not (isinstance(state, dict) and sorted(state) == ["P", "x"] and isinstance(state["P"], list)
-                    and len(state["P"]) == 4):
+                    and len(state["P"]) == n):
                 raise ValueError(f"the filter state {state!r:.60} is malformed")
-            number_list(state["x"], 4, "the estimate x")
+            number_list(state["x"], n, "the estimate x")
             for row in state["P"]:
-                number_list(row, 4, "a row of the covariance P")
+                number_list(row, n, "a row of the covariance P")
             self.initialize_state()
             self._filter.set_state(state)
         self._cache = self._variance_cache = (None, None)

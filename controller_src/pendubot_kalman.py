@@ -56,9 +56,10 @@ def inverse(a):
     return [row[n:] for row in work]
 
 
-def selection(sensors):
-    """C for `sensors` measured states (2: q1, q2; 4: q1, q2, qd1, qd2), rows in the order of y."""
-    return [[1.0 if j == MEASURED[i] else 0.0 for j in range(4)] for i in range(sensors)]
+def selection(sensors, states=4):
+    """C for `sensors` measured states (2: q1, q2; 4: q1, q2, qd1, qd2), rows in the order of y; columns beyond
+    the four of x (a filter's extra states) are not measured."""
+    return [[1.0 if j == MEASURED[i] else 0.0 for j in range(states)] for i in range(sensors)]
 
 
 def measured_block(Rn, sensors):
@@ -121,7 +122,7 @@ class DiscreteKalmanFilter:
         self.sensors = len(Rn)
         if self.sensors not in SENSOR_COUNTS:
             raise ValueError(f"Rn must be 2x2 (angles measured) or 4x4 (angles and velocities); it has {self.sensors} rows")
-        self.C = selection(self.sensors)
+        self.C = selection(self.sensors, len(x0))
         if M is not None and any(len(row) != self.sensors for row in M):
             raise ValueError(f"the steady gain M must be 4x{self.sensors} for {self.sensors} measured states")
         self.M_steady = M
@@ -191,7 +192,7 @@ class DiscreteKalmanFilter:
         computed once per P."""
         if self._posterior is None:
             M = self.gain()
-            I_MC = matadd(identity(4), [[-v for v in row] for row in matmul(M, self.C)])
+            I_MC = matadd(identity(len(self._P)), [[-v for v in row] for row in matmul(M, self.C)])
             self._posterior = matadd(matmul(matmul(I_MC, self._P), transpose(I_MC)),
                                      matmul(matmul(M, self.Rn), transpose(M)))
         return self._posterior

@@ -53,6 +53,9 @@ def run_batch(runs):
                                    for s, r in [(3, 1e-3), (4, 2e-3)]]),
     # the extended Kalman filter, with per-run model masses (its lumped constants differ between runs)
     ("lqg_ekf.toml", [{"noise.seed": s, "kalman.m2": m} for s, m in [(1, 0.08), (2, 0.09), (3, 0.07)]]),
+    # the mass-adaptive filter, with per-run plant masses (its mass estimates, and so its model, differ between runs)
+    ("lqg_tuned.toml", [{"noise.seed": s, "plant.m1": m1, "plant.m2": m2}
+                        for s, m1, m2 in [(1, 0.1, 0.08), (2, 0.125, 0.06), (3, 0.08, 0.1), (4, 0.11, 0.07)]]),
 ])
 def test_every_signal_of_every_run_is_the_fmus_to_the_bit(name, settings):
     runs = scenarios(name, settings)

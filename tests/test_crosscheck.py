@@ -10,7 +10,8 @@ from fmpy.util import read_ref_opt_file
 
 from pendubot.build import crosscheck
 
-MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "LqrGain")
+MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
+          "LqrGain")
 
 
 def simulate_and_record(repo, model):

@@ -25,6 +25,7 @@ INPUTS = {
     "NoiseSource": ("u1", "u2", "u3", "u4"),
     "KalmanEstimator": ("y1", "y2", "y3", "y4", "u"),
     "ExtendedKalmanEstimator": ("y1", "y2", "y3", "y4", "u"),
+    "AdaptiveKalmanEstimator": ("y1", "y2", "y3", "y4", "u"),
     "LqrGain": PLANT_ORDER,
 }
 OUTPUTS = {
@@ -32,6 +33,7 @@ OUTPUTS = {
     "NoiseSource": ("y1", "y2", "y3", "y4"),
     "KalmanEstimator": PAPER_ORDER,
     "ExtendedKalmanEstimator": PAPER_ORDER,
+    "AdaptiveKalmanEstimator": PAPER_ORDER + ("m1_est", "m2_est"),
     "LqrGain": ("tau",),
 }
 GOOD_INPUTS = {
@@ -39,12 +41,13 @@ GOOD_INPUTS = {
     "NoiseSource": dict(u1=0.1, u2=0.2, u3=0.3, u4=0.4),
     "KalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, y3=0.0, y4=0.0, u=0.05),
     "ExtendedKalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, y3=0.0, y4=0.0, u=0.05),
+    "AdaptiveKalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, y3=0.0, y4=0.0, u=0.05),
     "LqrGain": dict(q1=math.pi / 2 + 0.01, q2=0.0, qd1=0.02, qd2=0.0),
 }
 NOISY = dict(variance1=1e-2, variance2=1e-2, variance3=1e-2, variance4=1e-2)  # so a lost draw would show
 START = {"PendubotPlant": dict(q1_0=math.pi / 2 + 0.05), "NoiseSource": NOISY,
          "KalmanEstimator": dict(gain_mode=1), "ExtendedKalmanEstimator": dict(q1_0=math.pi / 2 + 0.1),
-         "LqrGain": {}}
+         "AdaptiveKalmanEstimator": dict(q1_0=math.pi / 2 + 0.05, sensors=4), "LqrGain": {}}
 
 
 def new_messages(fmu, mark):
@@ -144,6 +147,12 @@ PARAMETER_CASES = [  # (model, parameters, key words of the message)
     ("ExtendedKalmanEstimator", dict(sensors=1), ["parameter sensors = 1"]),
     ("ExtendedKalmanEstimator", dict(form=5), ["parameter form = 5"]),
     ("ExtendedKalmanEstimator", dict(q1_0=math.inf), ["the initial estimate q1_0, qd1_0, q2_0, qd2_0 must be finite"]),
+    ("AdaptiveKalmanEstimator", dict(m1=0.0), ["m1 = 0.0 must be positive"]),
+    ("AdaptiveKalmanEstimator", dict(mass_std=0.0), ["mass_std = 0.0 must be a positive number"]),
+    ("AdaptiveKalmanEstimator", dict(mass_walk=-1e-8), ["mass_walk = -1e-08 must be a number >= 0"]),
+    ("AdaptiveKalmanEstimator", dict(mass_range=1.0), ["mass_range = 1.0", "between 0 and 1"]),
+    ("AdaptiveKalmanEstimator", dict(sensors=4, Rn_44=-1e-3), ["Rn is not positive definite"]),
+    ("AdaptiveKalmanEstimator", dict(Qn_13=1e-6), ["Qn is not symmetric"]),
     ("LqrGain", dict(K3=math.nan), ["K1..K4, q1_op and q2_op must be finite"]),
     ("LqrGain", dict(q1_op=math.inf), ["K1..K4, q1_op and q2_op must be finite"]),
     ("LqrGain", dict(tau_max=-1.0), ["tau_max = -1.0", "must be positive"]),
@@ -176,6 +185,8 @@ TUNABLE_CASES = [  # invalid values set during the run, then repaired
     ("KalmanEstimator", dict(Qn_12=1e-6), dict(Qn_12=0.0), ["Qn is not symmetric"]),
     ("ExtendedKalmanEstimator", dict(m1=-0.1), dict(m1=0.1), ["m1 = -0.1 must be positive"]),
     ("ExtendedKalmanEstimator", dict(Rn_11=-1e-3), dict(Rn_11=1e-3), ["Rn is not positive definite"]),
+    ("AdaptiveKalmanEstimator", dict(mass_range=-0.5), dict(mass_range=0.5), ["mass_range = -0.5"]),
+    ("AdaptiveKalmanEstimator", dict(m2=math.nan), dict(m2=0.08), ["m2 = nan is not finite"]),
     ("LqrGain", dict(tau_max=0.0), dict(tau_max=1000.0), ["tau_max = 0.0", "must be positive"]),
 ]
 
@@ -297,12 +308,13 @@ SURVIVOR = textwrap.dedent(r"""
 
     paths = dict(arg.split("=", 1) for arg in sys.argv[1:])
     bad_inputs = {"PendubotPlant": "tau", "NoiseSource": "u3", "KalmanEstimator": "y1",
-                  "ExtendedKalmanEstimator": "u", "LqrGain": "qd2"}
+                  "ExtendedKalmanEstimator": "u", "AdaptiveKalmanEstimator": "y4", "LqrGain": "qd2"}
     bad_parameters = {"PendubotPlant": dict(I1=-1.0), "NoiseSource": dict(variance1=-1.0),
                       "KalmanEstimator": dict(P0_33=-1.0, Qn_12=1.0),
-                      "ExtendedKalmanEstimator": dict(lc2=-1.0, Qn_12=1.0), "LqrGain": dict(K1=math.nan)}
+                      "ExtendedKalmanEstimator": dict(lc2=-1.0, Qn_12=1.0),
+                      "AdaptiveKalmanEstimator": dict(mass_std=math.inf, Qn_12=1.0), "LqrGain": dict(K1=math.nan)}
     outputs = {"PendubotPlant": "q1", "NoiseSource": "y3", "KalmanEstimator": "q1",
-               "ExtendedKalmanEstimator": "qd2", "LqrGain": "tau"}
+               "ExtendedKalmanEstimator": "qd2", "AdaptiveKalmanEstimator": "m2_est", "LqrGain": "tau"}
     statuses = []
     for model, path in paths.items():
         for value in (math.nan, math.inf):

@@ -37,6 +37,7 @@ ANGLES = {
     "NoiseSource": set(),
     "KalmanEstimator": {"y1", "y2", "q1", "q2", "q1_0", "q2_0", "q1_op", "q2_op"},
     "ExtendedKalmanEstimator": {"y1", "y2", "q1", "q2", "q1_0", "q2_0"},
+    "AdaptiveKalmanEstimator": {"y1", "y2", "q1", "q2", "q1_0", "q2_0"},
     "LqrGain": {"q1", "q2", "q1_op", "q2_op"},
 }
 RATES = {
@@ -44,6 +45,7 @@ RATES = {
     "NoiseSource": set(),
     "KalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
     "ExtendedKalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
+    "AdaptiveKalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
     "LqrGain": {"qd1", "qd2"},
 }
 # Output -> the inputs it depends on directly (docs/fmus.md, the tables of each FMU).
@@ -54,6 +56,8 @@ DEPENDENCIES = {
                         **{f"var_{name}": [] for name in PAPER_ORDER}},  # P is independent of y
     "ExtendedKalmanEstimator": {**{name: ["y1", "y2", "y3", "y4"] for name in PAPER_ORDER},
                                 **{f"var_{name}": [] for name in PAPER_ORDER}},  # P is made in doStep
+    "AdaptiveKalmanEstimator": {**{name: ["y1", "y2", "y3", "y4"] for name in PAPER_ORDER + ("m1_est", "m2_est")},
+                                **{f"var_{name}": [] for name in PAPER_ORDER}},
     "LqrGain": {"tau": ["q1", "q2", "qd1", "qd2"]},
 }
 
@@ -398,10 +402,12 @@ INSTANCE_PARAMETERS = {  # two instances per model, with different parameters or
     "NoiseSource": (dict(seed=1, variance1=1e-2, variance3=1e-2), dict(seed=2, variance1=1e-2, variance3=1e-2)),
     "KalmanEstimator": (dict(gain_mode=0), dict(gain_mode=1, q1_0=math.pi / 2 + 0.05)),
     "ExtendedKalmanEstimator": (dict(), dict(q1_0=math.pi / 2 + 0.05, m2=0.1)),
+    "AdaptiveKalmanEstimator": (dict(sensors=4), dict(q1_0=math.pi / 2 + 0.05, m1=0.12, sensors=4)),
     "LqrGain": (dict(), dict(K1=-30.0)),
 }
 WATCH = {"PendubotPlant": PLANT_ORDER, "NoiseSource": ("y1", "y2", "y3", "y4"),
-         "KalmanEstimator": KALMAN_OUTPUTS, "ExtendedKalmanEstimator": KALMAN_OUTPUTS, "LqrGain": ("tau",)}
+         "KalmanEstimator": KALMAN_OUTPUTS, "ExtendedKalmanEstimator": KALMAN_OUTPUTS,
+         "AdaptiveKalmanEstimator": KALMAN_OUTPUTS + ("m1_est", "m2_est"), "LqrGain": ("tau",)}
 
 
 def drive(fmu, model, k):
@@ -410,7 +416,7 @@ def drive(fmu, model, k):
         fmu.set(tau=scripted_torque(k) * 0.1)
     elif model == "NoiseSource":
         fmu.set(**{f"u{c + 1}": scripted_signal(k, c) for c in range(4)})
-    elif model in ("KalmanEstimator", "ExtendedKalmanEstimator"):
+    elif model in ("KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator"):
         y1, y2, u = scripted_measurement(k)
         fmu.set(y1=y1, y2=y2, u=u)
     else:

@@ -60,7 +60,8 @@ EXAMPLES = int(os.environ.get("PENDUBOT_FUZZ_EXAMPLES", DEFAULT_EXAMPLES))
 RANDOM = os.environ.get("PENDUBOT_FUZZ_RANDOM", "1" if EXAMPLES != DEFAULT_EXAMPLES else "0") == "1"
 STEPS_PER_EXAMPLE = int(os.environ.get("PENDUBOT_FUZZ_STEPS", 25))
 TIMEOUT_S = 120 + 2.0 * EXAMPLES  # a hang (e.g. a doStep that never ends) fails the test instead of blocking CI
-MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "LqrGain")
+MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
+          "LqrGain")
 SUMMARY_TAG = "FUZZ-SUMMARY "
 
 # --- the pytest side: one subprocess per FMU ------------------------------------------------------------------
@@ -182,8 +183,11 @@ def legal_values(st):
     ekf = {name: kalman[name] for name in kalman if name not in ("gain_mode", "q1_op", "q2_op")}
     ekf.update({name: plant[name] for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1", "b2")})
     ekf["substeps"] = st.integers(1, 4)
+    adaptive = {name: ekf[name] for name in ekf if name != "substeps"}
+    adaptive.update({"mass_std": st.floats(1e-3, 0.3), "mass_walk": st.floats(0.0, 1e-4),
+                     "mass_range": st.floats(0.05, 0.95)})
     return {"PendubotPlant": plant, "NoiseSource": noise, "KalmanEstimator": kalman, "ExtendedKalmanEstimator": ekf,
-            "LqrGain": lqr}
+            "AdaptiveKalmanEstimator": adaptive, "LqrGain": lqr}
 
 
 NAN_PROPAGATING = ("NoiseSource", "LqrGain")  # outputs that follow their inputs whatever the phase

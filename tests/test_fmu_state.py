@@ -50,6 +50,10 @@ CASES = {  # id -> (model, parameters, scripted inputs, outputs)
                    PAPER_ORDER + tuple(f"var_{name}" for name in PAPER_ORDER)),
     "ekf_velocity_sensors_predictor": ("ExtendedKalmanEstimator", dict(form=1, sensors=4, **P0_WIDE), kalman_inputs,
                                        PAPER_ORDER),
+    "adaptive_filter": ("AdaptiveKalmanEstimator", dict(form=0, m1=0.12, **P0_WIDE), kalman_inputs,
+                        PAPER_ORDER + ("m1_est", "m2_est", "var_q1")),
+    "adaptive_velocity_sensors_predictor": ("AdaptiveKalmanEstimator", dict(form=1, sensors=4, **P0_WIDE),
+                                            kalman_inputs, PAPER_ORDER + ("m1_est", "m2_est")),
     "lqr": ("LqrGain", dict(K2=-40.0), lqr_inputs, ("tau",)),
 }
 

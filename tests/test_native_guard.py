@@ -25,7 +25,8 @@ from pendubot.build.native_proxy import NATIVE_DIR
 pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() != "x86_64",
                                 reason="the FMU proxy is built for linux64 (x86_64) only")
 
-MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "LqrGain")
+MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
+          "LqrGain")
 FUZZ_SEQUENCES = int(os.environ.get("PENDUBOT_C_FUZZ_SEQUENCES", 500))
 UNUSUAL = "dir ü %20 x"  # a space, a non-ASCII letter, and "%20", which pythonfmu itself would turn into a space
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")

@@ -39,7 +39,8 @@ pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() !=
 STEP_S = 0.01
 N_STEPS = 400                 # 4 s
 TOLERANCE = 1e-12
-MODELS = ("PendubotPlant", "LqrGain", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator")
+MODELS = ("PendubotPlant", "LqrGain", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator",
+          "AdaptiveKalmanEstimator")
 
 
 def _scripted_inputs(model):
@@ -53,6 +54,8 @@ def _scripted_inputs(model):
         "KalmanEstimator": {"y1": math.pi / 2 + 0.01 * np.cos(2 * t), "y2": 0.005 * np.sin(3 * t),
                             "u": 0.05 * np.sin(t)},
         "ExtendedKalmanEstimator": {"y1": math.pi / 2 + 0.3 * np.cos(2 * t), "y2": 0.2 * np.sin(3 * t),
+                                    "u": 0.05 * np.sin(t)},
+        "AdaptiveKalmanEstimator": {"y1": math.pi / 2 + 0.01 * np.cos(2 * t), "y2": 0.005 * np.sin(3 * t),
                                     "u": 0.05 * np.sin(t)},
     }[model]
     table = np.zeros(len(t), dtype=[("time", float)] + [(name, float) for name in signals])

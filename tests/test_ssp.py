@@ -231,12 +231,18 @@ def test_libcosim_equals_our_jacobi_mode(exported, libcosim, name):
     assert float(np.max(np.abs(signals["plant.q1"] - sampled.signals["plant.q1"]))) > 1e-3
 
 
-@pytest.mark.parametrize("name", ["lqg_velocity_sensors", "lqg_ekf"])
-def test_libcosim_runs_the_velocity_sensors_and_the_ekf_as_our_jacobi_mode(libcosim, name, tmp_path):
+ADAPTIVE = [("/KalmanEstimator.fmu", "/AdaptiveKalmanEstimator.fmu"), ("form = 0, gain_mode = 0", "form = 0")]
+
+
+@pytest.mark.parametrize("name, swap", [("lqg_velocity_sensors", []), ("lqg_ekf", []),
+                                        ("lqg_velocity_sensors", ADAPTIVE)], ids=["velocity", "ekf", "adaptive"])
+def test_libcosim_runs_the_velocity_sensors_and_the_other_filters_as_our_jacobi_mode(libcosim, name, swap, tmp_path):
     # with the paper's K, at low noise (1e-5): these loops also balance with the Jacobi mode's delays (one step per
-    # connection, four around the loop; the tuned designs do not: docs/design.md)
-    quiet = [(f"variance{i} = 0.001", f"variance{i} = 1e-5") for i in range(1, 5)]
+    # connection, four around the loop; the tuned designs do not: docs/design.md); `swap`: the mass-adaptive filter
+    # in place of the linear one
+    quiet = [(f"variance{i} = 0.001", f"variance{i} = 1e-5") for i in range(1, 5)] + swap
     path = _scenario_copy(tmp_path, name, lambda t: functools.reduce(lambda s, r: s.replace(*r), quiet, t))
+    assert all(new in path.read_text() for _, new in swap)
     jacobi = run_scenario(path, mode="jacobi", **QUIET)
     assert jacobi.status == "ok" and jacobi.metrics["balanced"], jacobi.error
     ssp = export_ssp(path, tmp_path / f"{name}.ssp", **QUIET)

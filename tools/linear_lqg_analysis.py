@@ -73,7 +73,7 @@ def main(argv=None):
     M4 = steady_gain(Ad, C4, paper.PAPER_QN, 1e-3 * np.eye(4))
     describe("LQG, four states, paper's K and Qn", *lqg(Ad, Bd, K_paper, M4, C4, v), ts)
     M_tuned = steady_gain(Ad, C4, 1e-5 * np.eye(4), 1e-3 * np.eye(4))
-    describe("LQG, four states, tuned (lqg_tuned.toml)", *lqg(Ad, Bd, K_tuned, M_tuned, C4, v), ts)
+    describe("LQG, four states, tuned (lqg_tuned_linear.toml)", *lqg(Ad, Bd, K_tuned, M_tuned, C4, v), ts)
     best = None
     for w in 10.0 ** np.arange(-2, 7):
         K = design.lqr_gain(A, B, np.diag([w, 0, w, 0]) + 1e-6 * np.eye(4), np.array([[1.0]]))

@@ -13,6 +13,7 @@ from importlib import import_module
 
 import numpy as np
 
+from controller_src import pendubot_adaptive_kalman as akf
 from controller_src import pendubot_ekf as ekf
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_lqr as lqr
@@ -207,7 +208,7 @@ class BatchNoise(BatchComponent):
 
 
 class BatchEstimator(BatchComponent):
-    """What the two estimators share, as their FMUs do (pendubot_estimator_slave)."""
+    """What the estimators share, as their FMUs do (pendubot_estimator_slave)."""
     STATE = ("q1", "qd1", "q2", "qd2")
 
     def matrix(self, key):
@@ -248,7 +249,7 @@ class BatchEstimator(BatchComponent):
         if self.estimate is None:
             q1_op, q2_op = self.offsets()
             x = self.filter.estimate(self.measurement(), self.form)
-            self.estimate = (x[0] + q1_op, x[1], x[2] + q2_op, x[3])
+            self.estimate = (x[0] + q1_op, x[1], x[2] + q2_op, x[3], *x[4:])
         return self.estimate[self.STATE.index(name)]
 
     def advance(self, t, h):
@@ -301,6 +302,39 @@ class BatchExtendedKalman(BatchEstimator):
         self.filter.step(y, u, h)
 
 
+class BatchAdaptiveKalman(BatchEstimator):
+    model = "AdaptiveKalmanEstimator"
+    MATRICES = {"Qn": (4, 4), "Rn": (4, 4), "P0": (4, 4)}
+    MASSES = ("m1_est", "m2_est")
+
+    def offsets(self):
+        return np.pi / 2, 0.0
+
+    def model_values(self):
+        return {name: self.v[name] for name in dyn.MODEL_PARAMETERS}
+
+    def new_filter(self, x0):
+        v = self.v
+        return akf.AdaptiveKalmanFilter(self.model_values(), self.matrix("Qn"), self.measured_rn(), x0 + [1.0, 1.0],
+                                        self.matrix("P0"), v["mass_std"], v["mass_walk"], v["mass_range"], np)
+
+    def retune(self):
+        v = self.v
+        self.filter.set_model(self.model_values(), self.matrix("Qn"), self.measured_rn(), v["mass_walk"],
+                              v["mass_range"])
+        self.estimate = None
+
+    def output(self, name):
+        if name in self.MASSES:
+            index = self.MASSES.index(name)
+            self.output("q1")   # computes the estimate
+            return self.v[f"m{index + 1}"] * self.estimate[4 + index]
+        return super().output(name)
+
+    def step_filter(self, y, u, h):
+        self.filter.step(y, u, h)
+
+
 class BatchLqr(BatchComponent):
     model = "LqrGain"
 
@@ -314,7 +348,8 @@ class BatchLqr(BatchComponent):
         return nonfinite(v["q1"], v["q2"], v["qd1"], v["qd2"])
 
 
-COMPONENTS = {cls.model: cls for cls in (BatchPlant, BatchNoise, BatchKalman, BatchExtendedKalman, BatchLqr)}
+COMPONENTS = {cls.model: cls for cls in (BatchPlant, BatchNoise, BatchKalman, BatchExtendedKalman,
+                                         BatchAdaptiveKalman, BatchLqr)}
 
 
 class _Values:

@@ -30,6 +30,10 @@ FMU_SOURCES = (
               ("controller_src/pendubot_estimator_slave.py", "controller_src/pendubot_ekf.py",
                "controller_src/pendubot_kalman.py", "controller_src/pendubot_kalman_defaults.py",
                "controller_src/pendubot_sums.py", "plant_src/pendubot_dynamics.py")),
+    FmuSource("AdaptiveKalmanEstimator", "controller_src/pendubot_adaptive_kalman_estimator.py",
+              ("controller_src/pendubot_estimator_slave.py", "controller_src/pendubot_adaptive_kalman.py",
+               "controller_src/pendubot_kalman.py", "controller_src/pendubot_kalman_defaults.py",
+               "controller_src/pendubot_sums.py", "plant_src/pendubot_dynamics.py")),
     FmuSource("LqrGain", "controller_src/pendubot_lqr_gain.py",
               ("controller_src/pendubot_lqr.py", "controller_src/pendubot_sums.py")),
 )

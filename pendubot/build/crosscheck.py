@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller_src import pendubot_adaptive_kalman as akf
 from controller_src import pendubot_ekf as ekf
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as kd
@@ -38,6 +39,9 @@ def scripted_inputs(model):
                             "u": 0.1 * np.sin(t)},
         # large angles, where the extended filter's model is far from the linear one
         "ExtendedKalmanEstimator": {"y1": math.pi / 2 + 0.3 * np.sin(2 * t), "y2": 0.2 * np.cos(1.5 * t),
+                                    "u": 0.1 * np.sin(t)},
+        # the paper's linear filter's inputs, and a torque whose response differs with the masses
+        "AdaptiveKalmanEstimator": {"y1": math.pi / 2 + 0.01 * np.sin(3 * t), "y2": 0.01 * np.cos(2 * t),
                                     "u": 0.1 * np.sin(t)},
         "LqrGain": {"q1": math.pi / 2 + 0.02 * np.sin(t), "q2": 0.01 * np.cos(t), "qd1": 0.02 * np.cos(t),
                     "qd2": -0.01 * np.sin(t)},
@@ -75,6 +79,11 @@ def reference(model):
         f = ekf.ExtendedKalmanFilter(dyn.PendubotParameters.paper(), kd.QN, kd.RN, [math.pi / 2, 0.0, 0.0, 0.0],
                                      kd.P0)
         return _estimates(f, u, dict.fromkeys(UPRIGHT, 0.0), lambda y, uk: f.step(y, uk, STEP_S))
+    if model == "AdaptiveKalmanEstimator":   # deviations from the upright point; the masses start at the model's
+        model_values = {name: float(getattr(dyn.PendubotParameters.paper(), name)) for name in dyn.MODEL_PARAMETERS}
+        f = akf.AdaptiveKalmanFilter(model_values, kd.QN, kd.RN, [0.0] * 4 + [1.0, 1.0], kd.P0,
+                                     akf.MASS_STD, akf.MASS_WALK, akf.MASS_RANGE)
+        return _estimates(f, u, UPRIGHT, lambda y, uk: f.step(y, uk, STEP_S))
     if model == "LqrGain":
         idx = np.concatenate([[0], np.arange(n - 1)])
         tau = [lqr.lqr_torque(lqr.PAPER_K, lqr.deviation(u["q1"][j], u["q2"][j], u["qd1"][j], u["qd2"][j]), 1000.0)

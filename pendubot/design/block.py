@@ -1,5 +1,5 @@
 """The [design] block of a scenario turned into FMU parameter values (K; Ad, Bd, Qn, Rn, M, P0, or for the extended
-Kalman filter Qn, Rn, P0 and its model's parameters), as a pure function.
+or the adaptive Kalman filter Qn, Rn, P0 and its model's parameters), as a pure function.
 
     designed = designed_values(scenario)          # {"lqr": {"K1": ..}, "kalman": {"Ad_11": .., ...}}
     scenario = scenario.with_designed(designed)   # values written in the file win over designed ones
@@ -8,6 +8,8 @@ import numpy as np
 
 from pendubot.cosim.scenario import ScenarioError
 from plant_src.pendubot_dynamics import PendubotParameters
+
+PHYSICAL_MODEL_ESTIMATORS = ("ExtendedKalmanEstimator", "AdaptiveKalmanEstimator")   # a model of m1 .. b2, no Ad, Bd
 
 
 def designed_values(scenario):
@@ -55,7 +57,7 @@ def _designed_values(scenario, d):
         kal = lqg.DiscreteKalmanDesign(Ad, Qn, Rn, lqg.measurement_matrix(sensors))
         values = {"sensors": sensors}
         P0 = (kal.P + kal.P.T) / 2
-        if _model(scenario, d["kalman_component"]) == "ExtendedKalmanEstimator":
+        if _model(scenario, d["kalman_component"]) in PHYSICAL_MODEL_ESTIMATORS:
             # its own model is the design plant; P0 is the linear filter's steady covariance (a start near upright)
             matrices = (("Qn", Qn), ("Rn", Rn), ("P0", P0))
             values.update({name: float(getattr(params, name)) for name in d.get("plant", {})})
