@@ -52,36 +52,25 @@ def run_sample(folder, text):
     return out
 
 
-@pytest.fixture(scope="module")
-def sample(tmp_path_factory):
-    return run_sample(tmp_path_factory.mktemp("tuned"), SWEEP)
+SAMPLES = {"nominal": (SWEEP, TOLERANCE), "mass_errors": (SWEEP + MASSES, MISMATCH_TOLERANCE)}
 
 
-@pytest.fixture(scope="module")
-def mismatch_sample(tmp_path_factory):
-    return run_sample(tmp_path_factory.mktemp("tuned_mismatch"), SWEEP + MASSES)
+@pytest.fixture(scope="module", params=list(SAMPLES))
+def sample(request, tmp_path_factory):
+    """(the sample's rates and torques per design, its tolerance): at nominal masses and with mass errors."""
+    text, tolerance = SAMPLES[request.param]
+    return run_sample(tmp_path_factory.mktemp(request.param), text), tolerance
 
 
 @pytest.mark.parametrize("lqr", ["lqr_noisy", "lqr_noisy_tuned"], ids=["paper_K", "tuned_K"])
 def test_the_tuned_lqg_succeeds_as_often_as_the_lqr_on_noisy_states_at_a_quarter_of_the_torque(sample, lqr):
-    tuned_rate, tuned_torque = sample["lqg_tuned"]
-    lqr_rate, lqr_torque = sample[lqr]
-    assert tuned_rate >= lqr_rate - TOLERANCE, (tuned_rate, lqr_rate, TOLERANCE)
+    designs, tolerance = sample
+    tuned_rate, tuned_torque = designs["lqg_tuned"]
+    lqr_rate, lqr_torque = designs[lqr]
+    assert tuned_rate >= lqr_rate - tolerance, (tuned_rate, lqr_rate, tolerance)
     assert lqr_torque >= 4 * tuned_torque, (lqr_torque, tuned_torque)
 
 
 def test_the_papers_lqg_fails_the_same_check(sample):
-    assert sample["lqg"][0] < sample["lqr_noisy"][0] - TOLERANCE, (sample["lqg"], sample["lqr_noisy"])
-
-
-@pytest.mark.parametrize("lqr", ["lqr_noisy", "lqr_noisy_tuned"], ids=["paper_K", "tuned_K"])
-def test_with_mass_errors_the_tuned_lqg_still_succeeds_as_often_as_the_lqr(mismatch_sample, lqr):
-    tuned_rate, tuned_torque = mismatch_sample["lqg_tuned"]
-    lqr_rate, lqr_torque = mismatch_sample[lqr]
-    assert tuned_rate >= lqr_rate - MISMATCH_TOLERANCE, (tuned_rate, lqr_rate, MISMATCH_TOLERANCE)
-    assert lqr_torque >= 4 * tuned_torque, (lqr_torque, tuned_torque)
-
-
-def test_with_mass_errors_the_papers_lqg_fails_the_same_check(mismatch_sample):
-    assert mismatch_sample["lqg"][0] < mismatch_sample["lqr_noisy"][0] - MISMATCH_TOLERANCE, (
-        mismatch_sample["lqg"], mismatch_sample["lqr_noisy"])
+    designs, tolerance = sample
+    assert designs["lqg"][0] < designs["lqr_noisy"][0] - tolerance, (designs["lqg"], designs["lqr_noisy"])
