@@ -30,13 +30,16 @@ class LqrGain(Fmi2Slave):
         self.real("q2_op", 0.0, "parameter", "operating point of q2", "rad")
         self.real("tau_max", 1000.0, "parameter", "saturation: tau is clipped to [-tau_max, tau_max]", "N.m",
                   minimum=0.0)
+        self.integer("wrap_angles", 0, "parameter", "1: q1 - q1_op and q2 - q2_op are taken into [-pi, pi) (a plant "
+                     "that may have turned over, e.g. after a swing-up); 0: as they are", variability="fixed",
+                     minimum=0, maximum=1)
         self.refresh_outputs()
 
     def _gains(self):
         return [float(getattr(self, f"K{i}")) for i in range(1, 5)]
 
     def _torque(self):
-        x = lqr.deviation(self.q1, self.q2, self.qd1, self.qd2, self.q1_op, self.q2_op)
+        x = lqr.deviation(self.q1, self.q2, self.qd1, self.qd2, self.q1_op, self.q2_op, int(self.wrap_angles) == 1)
         if math.isnan(lqr.dot(self._gains(), x)):
             return math.nan  # a NaN input must not come out as a finite torque (saturate maps NaN to +tau_max)
         return lqr.lqr_torque(self._gains(), x, self.tau_max)
@@ -46,6 +49,8 @@ class LqrGain(Fmi2Slave):
         problems = [] if all(math.isfinite(v) for v in values) else ["K1..K4, q1_op and q2_op must be finite"]
         if not (self.tau_max > 0.0):
             problems.append(f"parameter tau_max = {self.tau_max} must be positive")
+        if int(self.wrap_angles) not in (0, 1):
+            problems.append(f"parameter wrap_angles = {self.wrap_angles}; use 0 (angles as they are) or 1 (wrapped)")
         return problems
 
     def input_problems(self):

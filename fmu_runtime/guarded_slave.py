@@ -84,8 +84,9 @@ class GuardedSlave(_PythonFmuSlave):
         self._declare(Real, name, value, causality, description, unit, variability, getter, depends_on)
         self._bound(name, minimum, maximum)
 
-    def integer(self, name, value, causality, description, variability=None, minimum=None, maximum=None):
-        self._declare(Integer, name, value, causality, description, None, variability, None, ())
+    def integer(self, name, value, causality, description, variability=None, minimum=None, maximum=None,
+                getter=None, depends_on=()):
+        self._declare(Integer, name, value, causality, description, None, variability, getter, depends_on)
         self._bound(name, minimum, maximum)
 
     def _bound(self, name, minimum, maximum):

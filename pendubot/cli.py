@@ -28,8 +28,8 @@ def cmd_design(args):
 
 PAPER_RUNS = (("lqr_nominal", "LQR, no noise"), ("lqr_noisy", "LQR, noisy states (no filter)"),
               ("lqg", "LQG (Kalman + LQR)"), ("lqg_torque_disturbance", "LQG + torque disturbance"))
-TABLE_METRICS = ("balanced", "max_abs_q1", "rms_state", "rms_estimation_error", "rms_u", "max_abs_u",
-                 "integral_u2", "total_variation_u")
+TABLE_METRICS = ("balanced", "swung_up", "time_to_balance", "switches", "max_abs_q1", "rms_state",
+                 "rms_estimation_error", "rms_u", "max_abs_u", "integral_u2", "total_variation_u")
 
 
 def _parse_sets(pairs):

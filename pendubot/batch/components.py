@@ -340,7 +340,7 @@ class BatchLqr(BatchComponent):
 
     def output(self, name):
         v = self.v
-        x = lqr.deviation(v["q1"], v["q2"], v["qd1"], v["qd2"], v["q1_op"], v["q2_op"])
+        x = lqr.deviation(v["q1"], v["q2"], v["qd1"], v["qd2"], v["q1_op"], v["q2_op"], self.integer("wrap_angles") == 1)
         return lqr.lqr_torque([v["K1"], v["K2"], v["K3"], v["K4"]], x, v["tau_max"], np)
 
     def advance(self, t, h):

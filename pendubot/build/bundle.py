@@ -36,6 +36,11 @@ FMU_SOURCES = (
                "controller_src/pendubot_sums.py", "plant_src/pendubot_dynamics.py")),
     FmuSource("LqrGain", "controller_src/pendubot_lqr_gain.py",
               ("controller_src/pendubot_lqr.py", "controller_src/pendubot_sums.py")),
+    FmuSource("SwingUpController", "controller_src/pendubot_swing_up_controller.py",
+              ("controller_src/pendubot_swing_up.py", "controller_src/pendubot_lqr.py", "controller_src/pendubot_sums.py",
+               "plant_src/pendubot_dynamics.py")),
+    FmuSource("Supervisor", "controller_src/pendubot_supervisor.py",
+              ("controller_src/pendubot_modes.py", "controller_src/pendubot_lqr.py", "controller_src/pendubot_sums.py")),
 )
 SOURCES = {source.model: source for source in FMU_SOURCES}
 RUNTIME_SOURCE = "fmu_runtime/guarded_slave.py"   # bundled as runtime.py in each FMU's package

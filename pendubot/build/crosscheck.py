@@ -20,7 +20,9 @@ from controller_src import pendubot_ekf as ekf
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as kd
 from controller_src import pendubot_lqr as lqr
+from controller_src import pendubot_modes as modes
 from controller_src import pendubot_noise as noise
+from controller_src import pendubot_swing_up as su
 from plant_src import pendubot_dynamics as dyn
 from pendubot import __version__
 from pendubot.model.states import PAPER_ORDER, UPRIGHT
@@ -45,6 +47,12 @@ def scripted_inputs(model):
                                     "u": 0.1 * np.sin(t)},
         "LqrGain": {"q1": math.pi / 2 + 0.02 * np.sin(t), "q2": 0.01 * np.cos(t), "qd1": 0.02 * np.cos(t),
                     "qd2": -0.01 * np.sin(t)},
+        "SwingUpController": {"q1": -math.pi / 2 + 0.5 * np.sin(t), "q2": 0.3 * np.cos(1.3 * t),
+                              "qd1": 0.5 * np.cos(t), "qd2": -0.39 * np.sin(1.3 * t)},
+        # caught at t = 0 (at rest at upright), released near t = 2.1 s (q1 beyond pi/4 of upright)
+        "Supervisor": {"q1": math.pi / 2 + 0.9 * np.sin(0.6 * t) ** 3, "q2": 0.01 * np.sin(t),
+                       "qd1": 1.62 * np.sin(0.6 * t) ** 2 * np.cos(0.6 * t), "qd2": 0.01 * np.cos(t),
+                       "tau_swing_up": 0.5 * np.sin(t), "tau_balance": -0.3 * np.cos(2 * t)},
     }[model]
 
 
@@ -85,11 +93,31 @@ def reference(model):
                                      akf.MASS_STD, akf.MASS_WALK, akf.MASS_RANGE)
         return _estimates(f, u, UPRIGHT, lambda y, uk: f.step(y, uk, STEP_S))
     if model == "LqrGain":
-        idx = np.concatenate([[0], np.arange(n - 1)])
         tau = [lqr.lqr_torque(lqr.PAPER_K, lqr.deviation(u["q1"][j], u["q2"][j], u["qd1"][j], u["qd2"][j]), 1000.0)
-               for j in idx]
+               for j in _held(n)]
         return {"tau": np.array(tau)}
+    if model == "SwingUpController":   # a static law: the output at t_k+1 uses the input of t_k
+        p = dyn.PendubotParameters.paper()
+        states = [tuple(float(u[name][j]) for name in ("q1", "q2", "qd1", "qd2")) for j in _held(n)]
+        return {"tau": np.array([su.swing_up_torque(p, s, su.DEFAULT_GAINS, su.TAU_MAX) for s in states]),
+                "energy_error": np.array([su.upright_link2_energy(p) - su.link2_energy(p, s)[0] for s in states])}
+    if model == "Supervisor":   # the mode at t_k follows from the inputs of t_k and the mode before
+        out = {name: np.empty(n) for name in ("tau", "mode", "switch_time", "switches")}
+        mode, switch_time, switches = modes.SWING_UP, -1.0, 0
+        for k, j in enumerate(_held(n)):
+            s = tuple(float(u[name][j]) for name in ("q1", "q2", "qd1", "qd2"))
+            now = modes.next_mode(mode, s, modes.CATCH_ANGLE, modes.CATCH_RATE, modes.RELEASE_ANGLE)
+            if now != mode:
+                mode, switch_time, switches = now, float(TIME[j]), switches + 1
+            tau = u["tau_balance"][j] if mode == modes.BALANCE else u["tau_swing_up"][j]
+            out["tau"][k], out["mode"][k], out["switch_time"][k], out["switches"][k] = tau, mode, switch_time, switches
+        return out
     raise ValueError(f"no cross-check reference for {model}")
+
+
+def _held(n):
+    """The input sample each grid point's output sees: t_0's at t_0, then t_k's at t_k+1 (importer semantics)."""
+    return np.concatenate([[0], np.arange(n - 1)])
 
 
 def _estimates(f, u, offsets, step):

@@ -41,6 +41,9 @@ UNITS = {
     "m": (dict(m=1), []),
     "kg.m2": (dict(kg=1, m=2), []),
     "m/s2": (dict(m=1, s=-2), []),
+    "s": (dict(s=1), []),
+    "1/s": (dict(s=-1), []),
+    "rad/s2": (dict(rad=1, s=-2), [("deg/s2", 57.29577951308232)]),
 }
 
 # The module pythonfmu loads (slavemodule.txt). pythonfmu 0.7 compiles and executes this file again on every

@@ -6,7 +6,8 @@
     record = ["plant.q1", ...]             (default: every output of every component)
     [design]                optional: LQR weights, Qn, Rn -> K, Ad, Bd, M, P0 set on the named components
     [[events]]              at_s, optional until_s, variable = "inst.var", and value = x (set) or add = x (offset)
-    [metrics]               plant = "inst", estimate = "inst", torque = "inst.var", balance_limit_rad
+    [metrics]               plant = "inst", estimate = "inst", torque = "inst.var", balance_limit_rad,
+                            supervisor = "inst", settle_s, settle_tolerance_rad (a swing-up's)
 
 Every mistake raises ScenarioError naming the file, the key (and the line where it can be found) and what to do.
 """
@@ -119,7 +120,7 @@ def scenario_from_file(file, overrides=None):
             refs.component(("design", key), design[key], f"design.{key}")
     events = [_event(refs, i, ev, start_s, stop_s) for i, ev in enumerate(data.get("events", []))]
     metrics = data.get("metrics", {})
-    for key in ("plant", "estimate", "measured"):
+    for key in ("plant", "estimate", "measured", "supervisor"):
         if key in metrics:
             refs.component(("metrics", key), metrics[key], f"metrics.{key}")
     if "torque" in metrics:

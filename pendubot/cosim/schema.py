@@ -61,7 +61,8 @@ DESIGN = {"lqr_component": Key("string"), "kalman_component": Key("string"), "lq
 EVENT = {"at_s": Key("number", required=True, **SECONDS), "until_s": Key("number", **SECONDS),
          "variable": Key("string", required=True), "value": Key(("number", "boolean")), "add": Key("number")}
 METRICS = {"plant": Key("string"), "estimate": Key("string"), "measured": Key("string"), "torque": Key("string"),
-           "balance_limit_rad": Key("number", positive=True)}
+           "balance_limit_rad": Key("number", positive=True), "supervisor": Key("string"),
+           "settle_s": Key("number", positive=True), "settle_tolerance_rad": Key("number", positive=True)}
 SCENARIO = {"title": Key("string"), "description": Key("string"), "assumptions": _string_or_strings(),
             "experiment": Key("table", required=True, keys=EXPERIMENT),
             "components": Key("table", required=True, each=Key("table", keys=COMPONENT)),

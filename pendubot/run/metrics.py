@@ -1,7 +1,11 @@
-"""The Pendubot's metrics of a run: state deviations from upright, balance, estimation error, control effort."""
+"""The Pendubot's metrics of a run: state deviations from upright, balance, estimation error, control effort, and
+a swing-up's (swung_up, time_to_balance, switches)."""
 import numpy as np
 
+from controller_src.pendubot_lqr import wrapped
 from pendubot.model.states import BALANCE_LIMIT_RAD, MEASURED_CHANNELS, PLANT_ORDER, UPRIGHT
+
+SETTLE_S, SETTLE_TOLERANCE_RAD = 2.0, 0.05   # a swing-up's default check: within 0.05 rad over the last 2 s
 
 
 def metric_variables(scenario):
@@ -15,6 +19,8 @@ def metric_variables(scenario):
         names += [(m["measured"], ch) for ch in MEASURED_CHANNELS.values()]
     if "torque" in m:
         names.append(tuple(m["torque"].split(".", 1)))
+    if "supervisor" in m:
+        names += [(m["supervisor"], name) for name in ("mode", "switch_time", "switches")]
     return names
 
 
@@ -37,6 +43,8 @@ def compute_metrics(scenario, time, signals):
             for s, e in zip(PLANT_ORDER, errs):
                 out[f"rms_estimation_error_{s}"] = float(np.sqrt(np.mean(e ** 2)))
             out["rms_estimation_error"] = float(np.sqrt(np.mean(sum(e ** 2 for e in errs))))
+    if "plant" in m and "supervisor" in m:
+        out.update(swing_up_metrics(scenario, time, signals))
     if "torque" in m:
         u = signals[m["torque"]]
         held = u[:-1]  # u_k is held over [t_k, t_k + h]
@@ -45,3 +53,18 @@ def compute_metrics(scenario, time, signals):
         out["max_abs_u"] = float(np.max(np.abs(u)))
         out["total_variation_u"] = float(np.sum(np.abs(np.diff(u))))
     return out
+
+
+def swing_up_metrics(scenario, time, signals):
+    """A swing-up's: swung_up (both angles within settle_tolerance_rad of upright, wrapped into [-pi, pi), over the
+    last settle_s), time_to_balance (the supervisor's last switch, if it ends balancing; else NaN) and the number
+    of switches."""
+    m = scenario.metrics
+    p, sup = m["plant"], m["supervisor"]
+    window = time >= time[-1] - float(m.get("settle_s", SETTLE_S)) - 1e-9
+    tolerance = float(m.get("settle_tolerance_rad", SETTLE_TOLERANCE_RAD))
+    worst = max(float(np.max(np.abs(wrapped(signals[f"{p}.{s}"][window] - UPRIGHT[s])))) for s in ("q1", "q2"))
+    balancing = signals[f"{sup}.mode"][-1] == 1
+    return {"swung_up": bool(np.isfinite(worst) and worst <= tolerance),
+            "time_to_balance": float(signals[f"{sup}.switch_time"][-1]) if balancing else float("nan"),
+            "switches": int(signals[f"{sup}.switches"][-1])}
