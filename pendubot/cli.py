@@ -90,6 +90,27 @@ def cmd_export_ssp(args):
     print(f"wrote {out}")
 
 
+def cmd_animate(args):
+    from pendubot.run.animation import animate, read_timeseries
+    source = Path(args.results)
+    csv_path = source / "timeseries.csv" if source.is_dir() else source
+    if not csv_path.is_file():
+        print(f"pendubot animate: {csv_path} does not exist; give a results folder of `pendubot run --out` or its "
+              f"timeseries.csv", file=sys.stderr)
+        return 2
+    series = read_timeseries(csv_path)
+    missing = [c for c in (f"{args.plant}.q1", f"{args.plant}.q2") if c not in series]
+    if missing:
+        print(f"pendubot animate: {csv_path} has no column {missing[0]}; name the plant instance with --plant",
+              file=sys.stderr)
+        return 2
+    supervisor = args.supervisor if f"{args.supervisor}.mode" in series else None
+    out = animate(series, args.output or csv_path.with_name("animation.gif"), args.plant, supervisor,
+                  args.speed, args.fps)
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_list(args):
     import tomllib
     for path in sorted(SCENARIO_DIR.glob("*.toml")) + sorted(SCENARIO_DIR.glob("sweeps/*.toml")):
@@ -131,6 +152,15 @@ def main(argv=None, observers=()):
     p = sub.add_parser("sweep", help="run a sweep file (grids, Monte Carlo) in parallel; one Parquet row per run")
     sweep_cmd.add_arguments(p)
     p.set_defaults(func=sweep_cmd.cmd_sweep)
+    p = sub.add_parser("animate", help="a GIF of the two links from a run's time series (pendubot run --out)")
+    p.add_argument("results", help="a results folder of `pendubot run --out`, or its timeseries.csv")
+    p.add_argument("-o", "--output", default=None, help="the GIF to write (default: animation.gif beside the CSV)")
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed, times real time (default 1)")
+    p.add_argument("--fps", type=float, default=20.0, help="frames per second of the GIF (default 20)")
+    p.add_argument("--plant", default="plant", help="the plant's instance name in the time series")
+    p.add_argument("--supervisor", default="supervisor", help="the supervisor's instance name (its mode colours "
+                   "the links, if present)")
+    p.set_defaults(func=cmd_animate)
     p = sub.add_parser("list", help="list the shipped scenarios and sweeps")
     p.set_defaults(func=cmd_list)
     args = parser.parse_args(argv)

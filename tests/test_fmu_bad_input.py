@@ -27,6 +27,8 @@ INPUTS = {
     "ExtendedKalmanEstimator": ("y1", "y2", "y3", "y4", "u"),
     "AdaptiveKalmanEstimator": ("y1", "y2", "y3", "y4", "u"),
     "LqrGain": PLANT_ORDER,
+    "SwingUpController": PLANT_ORDER,
+    "Supervisor": PLANT_ORDER + ("tau_swing_up", "tau_balance"),
 }
 OUTPUTS = {
     "PendubotPlant": ("q1", "q2", "qd1", "qd2", "energy"),
@@ -35,6 +37,8 @@ OUTPUTS = {
     "ExtendedKalmanEstimator": PAPER_ORDER,
     "AdaptiveKalmanEstimator": PAPER_ORDER + ("m1_est", "m2_est"),
     "LqrGain": ("tau",),
+    "SwingUpController": ("tau", "energy_error"),
+    "Supervisor": ("tau", "mode", "switch_time", "switches"),
 }
 GOOD_INPUTS = {
     "PendubotPlant": dict(tau=0.01),
@@ -43,11 +47,15 @@ GOOD_INPUTS = {
     "ExtendedKalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, y3=0.0, y4=0.0, u=0.05),
     "AdaptiveKalmanEstimator": dict(y1=math.pi / 2 + 0.01, y2=-0.01, y3=0.0, y4=0.0, u=0.05),
     "LqrGain": dict(q1=math.pi / 2 + 0.01, q2=0.0, qd1=0.02, qd2=0.0),
+    "SwingUpController": dict(q1=-math.pi / 2 + 0.3, q2=-0.2, qd1=0.5, qd2=-0.1),
+    # in the catch region: the first step switches to balancing (mode, switch_time and switches change once)
+    "Supervisor": dict(q1=math.pi / 2 + 0.01, q2=-0.01, qd1=0.1, qd2=0.0, tau_swing_up=0.3, tau_balance=-0.2),
 }
 NOISY = dict(variance1=1e-2, variance2=1e-2, variance3=1e-2, variance4=1e-2)  # so a lost draw would show
 START = {"PendubotPlant": dict(q1_0=math.pi / 2 + 0.05), "NoiseSource": NOISY,
          "KalmanEstimator": dict(gain_mode=1), "ExtendedKalmanEstimator": dict(q1_0=math.pi / 2 + 0.1),
-         "AdaptiveKalmanEstimator": dict(q1_0=math.pi / 2 + 0.05, sensors=4), "LqrGain": {}}
+         "AdaptiveKalmanEstimator": dict(q1_0=math.pi / 2 + 0.05, sensors=4), "LqrGain": dict(wrap_angles=1),
+         "SwingUpController": dict(kv=15.0, tau_max=0.8), "Supervisor": dict(catch_angle=0.02)}
 
 
 def new_messages(fmu, mark):
@@ -156,6 +164,32 @@ PARAMETER_CASES = [  # (model, parameters, key words of the message)
     ("LqrGain", dict(K3=math.nan), ["K1..K4, q1_op and q2_op must be finite"]),
     ("LqrGain", dict(q1_op=math.inf), ["K1..K4, q1_op and q2_op must be finite"]),
     ("LqrGain", dict(tau_max=-1.0), ["tau_max = -1.0", "must be positive"]),
+    ("LqrGain", dict(wrap_angles=2), ["parameter wrap_angles = 2", "use 0 (angles as they are) or 1 (wrapped)"]),
+    ("LqrGain", dict(wrap_angles=-1), ["parameter wrap_angles = -1", "use 0 (angles as they are) or 1 (wrapped)"]),
+    *[("SwingUpController", {name: -1.0}, [f"parameter {name} = -1.0 must be a finite number >= 0"])
+      for name in ("kpos", "ke", "k", "kv", "v_max")],
+    ("SwingUpController", dict(ke=math.inf), ["parameter ke = inf must be a finite number >= 0"]),
+    ("SwingUpController", dict(tau_max=0.0), ["parameter tau_max = 0.0 must be a positive number"]),
+    ("SwingUpController", dict(tau_max=math.nan), ["parameter tau_max = nan must be a positive number"]),
+    ("SwingUpController", dict(m2=0.0), ["parameter m2 = 0.0 must be positive"]),
+    # link 2 without inertia about its joint (beta2 = m2 lc2^2 + I2 = 0): the direct-feedthrough outputs must still
+    # be readable (NaN at worst) without an error of their own
+    ("SwingUpController", dict(m2=0.0, I2=0.0), ["parameter m2 = 0.0 must be positive"]),
+    ("SwingUpController", dict(lc1=-0.17), ["parameter lc1 = -0.17 must be positive"]),
+    ("SwingUpController", dict(I2=math.nan), ["parameter I2 = nan is not finite"]),
+    ("SwingUpController", dict(g=-9.81), ["parameter g = -9.81 must not be negative"]),
+    ("SwingUpController", dict(b2=-0.01), ["parameter b2 = -0.01 must not be negative"]),
+    ("Supervisor", dict(release_angle=0.01), ["release_angle = 0.01 must be larger than catch_angle = 0.015",
+                                              "hysteresis"]),
+    ("Supervisor", dict(catch_angle=0.2, release_angle=0.2), ["release_angle = 0.2 must be larger than "
+                                                              "catch_angle = 0.2"]),
+    ("Supervisor", dict(release_angle=3.5), ["release_angle = 3.5 must be below pi"]),
+    ("Supervisor", dict(catch_angle=0.0), ["parameter catch_angle = 0.0 must be a positive number"]),
+    ("Supervisor", dict(catch_rate=0.0), ["parameter catch_rate = 0.0 must be a positive number"]),
+    ("Supervisor", dict(catch_rate=math.nan), ["parameter catch_rate = nan must be a positive number"]),
+    ("Supervisor", dict(release_angle=math.inf), ["parameter release_angle = inf must be a positive number"]),
+    ("Supervisor", dict(mode_0=2), ["parameter mode_0 = 2", "use 0 (swinging up) or 1 (balancing)"]),
+    ("Supervisor", dict(mode_0=-1), ["parameter mode_0 = -1", "use 0 (swinging up) or 1 (balancing)"]),
 ]
 
 
@@ -188,6 +222,12 @@ TUNABLE_CASES = [  # invalid values set during the run, then repaired
     ("AdaptiveKalmanEstimator", dict(mass_range=-0.5), dict(mass_range=0.5), ["mass_range = -0.5"]),
     ("AdaptiveKalmanEstimator", dict(m2=math.nan), dict(m2=0.08), ["m2 = nan is not finite"]),
     ("LqrGain", dict(tau_max=0.0), dict(tau_max=1000.0), ["tau_max = 0.0", "must be positive"]),
+    ("SwingUpController", dict(kv=-1.0), dict(kv=15.0), ["parameter kv = -1.0 must be a finite number >= 0"]),
+    ("SwingUpController", dict(tau_max=0.0), dict(tau_max=0.8), ["parameter tau_max = 0.0 must be a positive"]),
+    ("SwingUpController", dict(m1=math.nan), dict(m1=0.1), ["parameter m1 = nan is not finite"]),
+    ("Supervisor", dict(release_angle=0.01), dict(release_angle=math.pi / 4),
+     ["release_angle = 0.01 must be larger than catch_angle = 0.02"]),
+    ("Supervisor", dict(catch_rate=0.0), dict(catch_rate=0.15), ["parameter catch_rate = 0.0 must be a positive"]),
 ]
 
 
@@ -308,13 +348,17 @@ SURVIVOR = textwrap.dedent(r"""
 
     paths = dict(arg.split("=", 1) for arg in sys.argv[1:])
     bad_inputs = {"PendubotPlant": "tau", "NoiseSource": "u3", "KalmanEstimator": "y1",
-                  "ExtendedKalmanEstimator": "u", "AdaptiveKalmanEstimator": "y4", "LqrGain": "qd2"}
+                  "ExtendedKalmanEstimator": "u", "AdaptiveKalmanEstimator": "y4", "LqrGain": "qd2",
+                  "SwingUpController": "qd1", "Supervisor": "tau_balance"}
     bad_parameters = {"PendubotPlant": dict(I1=-1.0), "NoiseSource": dict(variance1=-1.0),
                       "KalmanEstimator": dict(P0_33=-1.0, Qn_12=1.0),
                       "ExtendedKalmanEstimator": dict(lc2=-1.0, Qn_12=1.0),
-                      "AdaptiveKalmanEstimator": dict(mass_std=math.inf, Qn_12=1.0), "LqrGain": dict(K1=math.nan)}
+                      "AdaptiveKalmanEstimator": dict(mass_std=math.inf, Qn_12=1.0),
+                      "LqrGain": dict(K1=math.nan, wrap_angles=3), "SwingUpController": dict(v_max=math.nan, m1=-1.0),
+                      "Supervisor": dict(catch_rate=math.inf, mode_0=7)}
     outputs = {"PendubotPlant": "q1", "NoiseSource": "y3", "KalmanEstimator": "q1",
-               "ExtendedKalmanEstimator": "qd2", "AdaptiveKalmanEstimator": "m2_est", "LqrGain": "tau"}
+               "ExtendedKalmanEstimator": "qd2", "AdaptiveKalmanEstimator": "m2_est", "LqrGain": "tau",
+               "SwingUpController": "energy_error", "Supervisor": "mode"}   # mode: an Integer output
     statuses = []
     for model, path in paths.items():
         for value in (math.nan, math.inf):

@@ -1,9 +1,9 @@
-"""FMU-level tests of the four components: modelDescription, outputs against the plain modules, plant accuracy,
+"""FMU-level tests of the components: modelDescription, outputs against the plain modules, plant accuracy,
 and several instances in one process.
 
 References: the plain modules the FMUs wrap (plant_src.pendubot_dynamics, controller_src.pendubot_noise,
-controller_src.pendubot_kalman with controller_src.pendubot_kalman_defaults, controller_src.pendubot_lqr), run
-here in the test process on the same inputs; scipy's DOP853 for the plant's accuracy; docs/fmus.md for
+controller_src.pendubot_kalman with controller_src.pendubot_kalman_defaults, controller_src.pendubot_lqr,
+controller_src.pendubot_swing_up, controller_src.pendubot_modes), run here in the test process on the same inputs; scipy's DOP853 for the plant's accuracy; docs/fmus.md for
 the interface (units, dependencies, default experiment).
 """
 import math
@@ -19,7 +19,9 @@ from scipy.integrate import solve_ivp
 from controller_src import pendubot_kalman as kf
 from controller_src import pendubot_kalman_defaults as kd
 from controller_src import pendubot_lqr as lqr
+from controller_src import pendubot_modes as modes
 from controller_src import pendubot_noise as noise
+from controller_src import pendubot_swing_up as su
 from pendubot import FMU_DIR
 from pendubot.build.fmus import FMU_SOURCES
 from pendubot.design import lqg as design
@@ -39,6 +41,8 @@ ANGLES = {
     "ExtendedKalmanEstimator": {"y1", "y2", "q1", "q2", "q1_0", "q2_0"},
     "AdaptiveKalmanEstimator": {"y1", "y2", "q1", "q2", "q1_0", "q2_0"},
     "LqrGain": {"q1", "q2", "q1_op", "q2_op"},
+    "SwingUpController": {"q1", "q2"},
+    "Supervisor": {"q1", "q2", "catch_angle", "release_angle"},
 }
 RATES = {
     "PendubotPlant": {"qd1", "qd2", "qd1_0", "qd2_0"},
@@ -47,6 +51,8 @@ RATES = {
     "ExtendedKalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
     "AdaptiveKalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
     "LqrGain": {"qd1", "qd2"},
+    "SwingUpController": {"qd1", "qd2"},   # v_max is an acceleration (rad/s2)
+    "Supervisor": {"qd1", "qd2", "catch_rate"},
 }
 # Output -> the inputs it depends on directly (docs/fmus.md, the tables of each FMU).
 DEPENDENCIES = {
@@ -59,6 +65,10 @@ DEPENDENCIES = {
     "AdaptiveKalmanEstimator": {**{name: ["y1", "y2", "y3", "y4"] for name in PAPER_ORDER + ("m1_est", "m2_est")},
                                 **{f"var_{name}": [] for name in PAPER_ORDER}},
     "LqrGain": {"tau": ["q1", "q2", "qd1", "qd2"]},
+    "SwingUpController": {"tau": ["q1", "q2", "qd1", "qd2"], "energy_error": ["q1", "q2", "qd1", "qd2"]},
+    # the mode at a communication point follows from the state there; tau also passes on one of the two torques
+    "Supervisor": {"tau": ["q1", "q2", "qd1", "qd2", "tau_swing_up", "tau_balance"],
+                   **{name: ["q1", "q2", "qd1", "qd2"] for name in ("mode", "switch_time", "switches")}},
 }
 
 
@@ -395,6 +405,131 @@ def test_lqr_paper_gain_value(open_fmu):
     assert fmu.get("tau") == pytest.approx(0.387811 + 1.196580 - 1.114521, abs=1e-12)
 
 
+
+@pytest.mark.parametrize("wrap_angles", [0, 1], ids=["as_they_are", "wrapped"])
+def test_lqr_wrap_angles_matches_the_wrapped_deviation(open_fmu, wrap_angles):
+    # wrap_angles = 1: a plant that turned over (q1, q2 off by whole turns) gets the torque of the upright state
+    fmu = open_fmu("LqrGain")
+    fmu.initialize(wrap_angles=wrap_angles, q2_op=0.01)
+    torques = []
+    for k in range(60):
+        turns1, turns2 = k % 5 - 2, k % 3 - 1   # whole turns of link 1 and of link 2
+        q = (math.pi / 2 + 0.03 * math.sin(0.3 * k) + 2 * math.pi * turns1,
+             0.02 * math.cos(0.2 * k) + 2 * math.pi * turns2, 0.1 * math.sin(0.5 * k), -0.05 * k / 60)
+        fmu.set(**dict(zip(LQR_INPUTS, q)))
+        expected = lqr.lqr_torque(lqr.PAPER_K, lqr.deviation(*q, math.pi / 2, 0.01, wrap_angles == 1), 1000.0)
+        assert fmu.get("tau") == expected, k
+        torques.append(expected)
+        assert fmu.step(STEP_S)
+    # wrapped, every torque is that of a state near upright (|x| < 0.05: |tau| < 12 N.m); as they are, a turn is
+    # 2 pi rad of error
+    assert (max(abs(t) for t in torques) < 12.0) == (wrap_angles == 1)
+    assert fmu.get("wrap_angles") == wrap_angles
+    assert fmu.errors() == []
+
+
+def swing_up_state(k):
+    """Around hanging down, through torques inside and beyond the default tau_max (1 N.m)."""
+    return (-math.pi / 2 + math.sin(0.1 * k), 0.5 * math.cos(0.13 * k), math.cos(0.1 * k), -0.65 * math.sin(0.13 * k))
+
+
+@pytest.mark.parametrize("parameters", [
+    {},
+    dict(kpos=0.5, ke=200.0, k=1.5, kv=10.0, v_max=15.0, m2=0.09, lc2=0.2, I1=0.045, b1=0.001, b2=0.0005),
+    dict(tau_max=0.2),
+], ids=["defaults", "custom_gains_and_model", "saturated"])
+def test_swing_up_matches_swing_up_torque(open_fmu, parameters):
+    fmu = open_fmu("SwingUpController")
+    fmu.initialize(**parameters)
+    p = dyn.PendubotParameters(**{name: parameters.get(name, dyn.PAPER_PARAMETERS.get(name, 0.0))
+                                  for name in dyn.MODEL_PARAMETERS})
+    gains = tuple(parameters.get(name, gain) for name, gain in zip(su.GAIN_NAMES, su.DEFAULT_GAINS))
+    tau_max = parameters.get("tau_max", su.TAU_MAX)
+    clipped = 0
+    for k in range(80):
+        s = swing_up_state(k)
+        fmu.set(**dict(zip(PLANT_ORDER, s)))
+        expected = su.swing_up_torque(p, s, gains, tau_max)
+        assert fmu.get("tau") == expected, k   # bit-identical: same module, same operations
+        assert fmu.get("energy_error") == su.upright_link2_energy(p) - su.link2_energy(p, s)[0], k
+        clipped += abs(expected) == tau_max
+        assert fmu.step(STEP_S)
+    if "tau_max" in parameters:
+        assert clipped > 70   # the saturated case really saturates
+    else:
+        assert 0 < clipped < 80   # the script reaches both sides of the limit
+    assert fmu.errors() == []
+
+
+def supervisor_inputs(k):
+    """Through the catch region (at the zero crossings of q1 - pi/2) and beyond release_angle (at the peaks), with
+    rates that are small only near upright: t = k h, q1 - pi/2 = 0.9 sin(2 t)^3."""
+    t = k * STEP_S
+    return dict(q1=math.pi / 2 + 0.9 * math.sin(2 * t) ** 3, q2=0.01 * math.sin(t),
+                qd1=5.4 * math.sin(2 * t) ** 2 * math.cos(2 * t), qd2=0.01 * math.cos(t),
+                tau_swing_up=0.5 * math.sin(3 * t), tau_balance=-0.3 * math.cos(2 * t))
+
+
+SUPERVISOR_OUTPUTS = ("tau", "mode", "switch_time", "switches")
+
+
+def supervisor_reference(parameters, steps):
+    """(tau, mode, switch_time, switches) at every communication point t_k = k h, from pendubot_modes: the mode
+    there follows from the inputs there and the mode committed by the steps before."""
+    region = [parameters.get(name, default) for name, default in (
+        ("catch_angle", modes.CATCH_ANGLE), ("catch_rate", modes.CATCH_RATE), ("release_angle", modes.RELEASE_ANGLE))]
+    mode, switch_time, switches = parameters.get("mode_0", modes.SWING_UP), -1.0, 0
+    out = []
+    for k in range(steps):
+        u = supervisor_inputs(k)
+        now = modes.next_mode(mode, tuple(u[name] for name in PLANT_ORDER), *region)
+        if now != mode:
+            mode, switch_time, switches = now, k * STEP_S, switches + 1
+        out.append([u["tau_balance"] if mode == modes.BALANCE else u["tau_swing_up"], mode, switch_time, switches])
+    return out
+
+
+@pytest.mark.parametrize("parameters", [
+    {},
+    dict(catch_angle=0.05, catch_rate=0.5, release_angle=0.3, mode_0=1),
+], ids=["defaults", "wide_catch_balancing_at_start"])
+def test_supervisor_matches_next_mode(open_fmu, parameters):
+    steps = 400
+    fmu = open_fmu("Supervisor")
+    fmu.initialize(**parameters)
+    expected = supervisor_reference(parameters, steps)
+    for k in range(steps):
+        fmu.set(**supervisor_inputs(k))
+        tau, mode, switch_time, switches = fmu.get(*SUPERVISOR_OUTPUTS)
+        assert [tau, mode, switches] == [expected[k][0], expected[k][1], expected[k][3]], k
+        assert type(mode) is int and type(switches) is int   # Integer outputs, read with fmi2GetInteger
+        # the time of a switch found at this point is t_k (to rounding: see the switch-time test below)
+        assert switch_time == pytest.approx(expected[k][2], rel=0, abs=1e-12), k
+        assert fmu.step(STEP_S)
+    assert expected[-1][3] >= 4   # the script catches and releases at least twice
+    assert {row[1] for row in expected} == {modes.SWING_UP, modes.BALANCE}
+    assert fmu.errors() == []
+
+
+def test_supervisor_switch_time_does_not_move_without_a_switch(open_fmu):
+    """switch_time is the time of the last switch: read at the communication point where the switch is found and
+    at every later one until the next switch, it is one value, t_k as the master counts it (t_k = k h, the time it
+    passes to doStep). Reference: supervisor_reference."""
+    steps = 400
+    fmu = open_fmu("Supervisor")
+    fmu.initialize()
+    expected = supervisor_reference({}, steps)
+    seen = []
+    for k in range(steps):
+        fmu.set(**supervisor_inputs(k))
+        seen.append(fmu.get("switch_time"))
+        assert fmu.step(STEP_S)
+    moved = [(k, seen[k], seen[k + 1]) for k in range(steps - 1)
+             if seen[k] != seen[k + 1] and expected[k + 1][3] == expected[k][3]]
+    assert moved == [], f"switch_time changed without a switch (k, before, after): {moved}"
+    assert seen == [row[2] for row in expected]
+
+
 # --- several instances in one process ------------------------------------------------------------------------
 
 INSTANCE_PARAMETERS = {  # two instances per model, with different parameters or seeds
@@ -404,10 +539,13 @@ INSTANCE_PARAMETERS = {  # two instances per model, with different parameters or
     "ExtendedKalmanEstimator": (dict(), dict(q1_0=math.pi / 2 + 0.05, m2=0.1)),
     "AdaptiveKalmanEstimator": (dict(sensors=4), dict(q1_0=math.pi / 2 + 0.05, m1=0.12, sensors=4)),
     "LqrGain": (dict(), dict(K1=-30.0)),
+    "SwingUpController": (dict(), dict(kv=10.0, m2=0.09)),
+    "Supervisor": (dict(), dict(catch_angle=0.05, catch_rate=0.5, mode_0=1)),
 }
 WATCH = {"PendubotPlant": PLANT_ORDER, "NoiseSource": ("y1", "y2", "y3", "y4"),
          "KalmanEstimator": KALMAN_OUTPUTS, "ExtendedKalmanEstimator": KALMAN_OUTPUTS,
-         "AdaptiveKalmanEstimator": KALMAN_OUTPUTS + ("m1_est", "m2_est"), "LqrGain": ("tau",)}
+         "AdaptiveKalmanEstimator": KALMAN_OUTPUTS + ("m1_est", "m2_est"), "LqrGain": ("tau",),
+         "SwingUpController": ("tau", "energy_error"), "Supervisor": SUPERVISOR_OUTPUTS}
 
 
 def drive(fmu, model, k):
@@ -419,6 +557,11 @@ def drive(fmu, model, k):
     elif model in ("KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator"):
         y1, y2, u = scripted_measurement(k)
         fmu.set(y1=y1, y2=y2, u=u)
+    elif model == "SwingUpController":
+        fmu.set(**dict(zip(PLANT_ORDER, swing_up_state(k))))
+    elif model == "Supervisor":   # caught at k = 0 (mode_0 = 0) or held (mode_0 = 1), released near k = 15
+        fmu.set(q1=math.pi / 2 + 0.9 * math.sin(0.1 * k) ** 3, q2=0.01 * math.cos(0.2 * k), qd1=0.1 * math.cos(0.1 * k),
+                qd2=0.0, tau_swing_up=0.2 * math.sin(0.3 * k), tau_balance=-0.1 * math.cos(0.2 * k))
     else:
         fmu.set(q1=math.pi / 2 + 0.01 * math.sin(0.3 * k), q2=0.01, qd1=0.0, qd2=0.02)
 

@@ -1,4 +1,4 @@
-"""Fuzzing the four FMUs through fmpy: hypothesis rule-based state machines drive random FMI 2.0 call sequences.
+"""Fuzzing the FMUs through fmpy: hypothesis rule-based state machines drive random FMI 2.0 call sequences.
 
 The FMUs' Linux binary is the C guard native/pendubot_fmi2_proxy.c in front of pythonfmu; this file checks its
 semantics (and the Python slaves', fmu_runtime/guarded_slave.py) call by call, with the exact status of every call.
@@ -39,9 +39,10 @@ Properties (every call is checked; a violation is shrunk by hypothesis to a mini
   reset or in a new instance): its serialization is byte-identical to the one saved, and so are the values;
   serialize(deserialize(bytes)) gives the same bytes back;
 - a legal sequence with legal values (model-specific ranges below) gives fmi2OK everywhere, no error message
-  and finite outputs; a NaN input comes out as NaN on the outputs that depend on it (NoiseSource, LqrGain).
+  and finite outputs; a NaN input comes out as NaN on the outputs that depend on it (NoiseSource, LqrGain,
+  SwingUpController).
 
-CI runs FUZZ_EXAMPLES (default 50) examples per FMU, derandomized, the four FMUs in parallel subprocesses.
+CI runs FUZZ_EXAMPLES (default 50) examples per FMU, derandomized, the FMUs in parallel subprocesses.
 A longer, random run:  PENDUBOT_FUZZ_EXAMPLES=2000 .venv/bin/python -m pytest -q tests/test_fmu_fuzz.py
 (PENDUBOT_FUZZ_RANDOM=1 draws new examples in the default-sized run; PENDUBOT_FUZZ_STEPS sets the calls per example.)
 One FMU by hand:  .venv/bin/python tests/test_fmu_fuzz.py fmus/KalmanEstimator.fmu 2000 /tmp/trace.txt
@@ -61,7 +62,7 @@ RANDOM = os.environ.get("PENDUBOT_FUZZ_RANDOM", "1" if EXAMPLES != DEFAULT_EXAMP
 STEPS_PER_EXAMPLE = int(os.environ.get("PENDUBOT_FUZZ_STEPS", 25))
 TIMEOUT_S = 120 + 2.0 * EXAMPLES  # a hang (e.g. a doStep that never ends) fails the test instead of blocking CI
 MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
-          "LqrGain")
+          "LqrGain", "SwingUpController", "Supervisor")
 SUMMARY_TAG = "FUZZ-SUMMARY "
 
 # --- the pytest side: one subprocess per FMU ------------------------------------------------------------------
@@ -180,17 +181,38 @@ def legal_values(st):
     lqr = {"q1": around(HALF_PI, 0.5), "q2": around(0.0, 1.0), "qd1": around(0.0, 1.0), "qd2": around(0.0, 1.0),
            "q1_op": around(HALF_PI, 0.1), "q2_op": around(0.0, 0.1), "tau_max": st.floats(0.1, 1000.0)}
     lqr.update({f"K{i}": around(0.0, 100.0) for i in range(1, 5)})
+    lqr["wrap_angles"] = st.integers(0, 1)
     ekf = {name: kalman[name] for name in kalman if name not in ("gain_mode", "q1_op", "q2_op")}
     ekf.update({name: plant[name] for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1", "b2")})
     ekf["substeps"] = st.integers(1, 4)
     adaptive = {name: ekf[name] for name in ekf if name != "substeps"}
     adaptive.update({"mass_std": st.floats(1e-3, 0.3), "mass_walk": st.floats(0.0, 1e-4),
                      "mass_range": st.floats(0.05, 0.95)})
+    # the swing-up law from anywhere (it wraps q1, and its torque is clipped): any finite state, gains >= 0
+    swing_up = {"q1": around(0.0, 10.0), "q2": around(0.0, 10.0), "qd1": around(0.0, 20.0),
+                "qd2": around(0.0, 20.0), "kpos": st.floats(0.0, 10.0), "ke": st.floats(0.0, 1e4),
+                "k": st.floats(0.0, 10.0), "kv": st.floats(0.0, 100.0), "v_max": st.floats(0.0, 100.0),
+                "tau_max": st.floats(1e-3, 10.0)}
+    swing_up.update({name: plant[name] for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1",
+                                                    "b2")})
+    # the state in and out of the catch region (near upright, slow) and beyond the release angle; catch_angle
+    # below release_angle below pi whatever is drawn
+    supervisor = {"q1": st.one_of(around(HALF_PI, 0.05), around(HALF_PI, 4.0)),
+                  "q2": st.one_of(around(0.0, 0.05), around(0.0, 4.0)),
+                  "qd1": st.one_of(around(0.0, 0.3), around(0.0, 10.0)),
+                  "qd2": st.one_of(around(0.0, 0.3), around(0.0, 10.0)),
+                  "tau_swing_up": around(0.0, 2.0), "tau_balance": around(0.0, 2.0),
+                  "catch_angle": st.floats(1e-3, 0.1), "catch_rate": st.floats(1e-3, 1.0),
+                  "release_angle": st.floats(0.2, 3.0), "mode_0": st.integers(0, 1)}
     return {"PendubotPlant": plant, "NoiseSource": noise, "KalmanEstimator": kalman, "ExtendedKalmanEstimator": ekf,
-            "AdaptiveKalmanEstimator": adaptive, "LqrGain": lqr}
+            "AdaptiveKalmanEstimator": adaptive, "LqrGain": lqr, "SwingUpController": swing_up,
+            "Supervisor": supervisor}
 
 
-NAN_PROPAGATING = ("NoiseSource", "LqrGain")  # outputs that follow their inputs whatever the phase
+# outputs that follow their inputs whatever the phase. Not the Supervisor: a NaN state selects swinging up
+# (pendubot_modes: nothing balances a NaN state), its mode and count are integers, and tau passes on the swing-up
+# torque as it is
+NAN_PROPAGATING = ("NoiseSource", "LqrGain", "SwingUpController")
 
 
 def canon(value):
