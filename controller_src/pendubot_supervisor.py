@@ -18,10 +18,11 @@ INPUT_NAMES = STATE_NAMES + tuple(n for n, _ in TORQUES)
 
 class Supervisor(Fmi2Slave):
     description = ("Mode switch for swing-up and balancing: mode 0 passes on tau_swing_up, mode 1 tau_balance. "
-                   "Switches to 1 when |q1 - pi/2|, |q2| <= catch_angle and |qd1|, |qd2| <= catch_rate (angles "
-                   "wrapped into [-pi, pi)), back to 0 when |q1 - pi/2| or |q2| > release_angle (hysteresis). The "
-                   "mode at a communication point follows from the inputs there and the mode before; switch_time "
-                   "is the time of the last switch (-1 before the first).")
+                   "Switches to 1 when the balancing LQR's cost-to-go x' P x <= catch_level (x = [q1 - pi/2, qd1, "
+                   "q2, qd2], angles wrapped into [-pi, pi); P: the Riccati solution of that LQR's design, the "
+                   "paper's by default), back to 0 when |q1 - pi/2| or |q2| > release_angle. The mode at a "
+                   "communication point follows from the inputs there and the mode before; switch_time is the "
+                   "time of the last switch (-1 before the first).")
     author = "Pendubot LQG component set"
     version = "0.1.0"
 
@@ -39,12 +40,14 @@ class Supervisor(Fmi2Slave):
                   "s", getter=self._switch_time_now, depends_on=STATE_NAMES)
         self.integer("switches", 0, "output", "number of switches so far", getter=self._switches_now,
                      depends_on=STATE_NAMES)
-        self.real("catch_angle", modes.CATCH_ANGLE, "parameter", "balancing starts within this angle of upright, in q1 "
-                  "and in q2", "rad", minimum=0.0)
-        self.real("catch_rate", modes.CATCH_RATE, "parameter", "... with |qd1| and |qd2| within this rate", "rad/s",
+        for i in range(4):
+            for j in range(4):
+                self.real(f"P_{i + 1}{j + 1}", modes.PAPER_LQR_P[i][j], "parameter", f"P[{i + 1},{j + 1}]: the "
+                          f"balancing LQR's Riccati solution (symmetric), for x = [q1 - pi/2, qd1, q2, qd2]")
+        self.real("catch_level", modes.CATCH_LEVEL, "parameter", "balancing starts when x' P x <= catch_level",
                   minimum=0.0)
-        self.real("release_angle", modes.RELEASE_ANGLE, "parameter", "balancing ends beyond this angle from upright, in q1 "
-                  "or in q2 (> catch_angle)", "rad", minimum=0.0)
+        self.real("release_angle", modes.RELEASE_ANGLE, "parameter", "balancing ends beyond this angle from upright, "
+                  "in q1 or in q2", "rad", minimum=0.0)
         self.integer("mode_0", modes.SWING_UP, "parameter", "the mode before the first communication point",
                      variability="fixed", minimum=0, maximum=1)
         self._mode, self._switch_time, self._switches = modes.SWING_UP, -1.0, 0
@@ -55,7 +58,10 @@ class Supervisor(Fmi2Slave):
 
     def _mode_now(self):
         s = tuple(getattr(self, n) for n in STATE_NAMES)
-        return modes.next_mode(self._committed_mode(), s, self.catch_angle, self.catch_rate, self.release_angle)
+        return modes.next_mode(self._committed_mode(), s, self._P(), self.catch_level, self.release_angle)
+
+    def _P(self):
+        return [[float(getattr(self, f"P_{i + 1}{j + 1}")) for j in range(4)] for i in range(4)]
 
     def _switches_now(self):
         return self._switches + (self._mode_now() != self._committed_mode())
@@ -69,7 +75,7 @@ class Supervisor(Fmi2Slave):
         return self.tau_balance if self._mode_now() == modes.BALANCE else self.tau_swing_up
 
     def parameter_problems(self):
-        problems = modes.region_problems(float(self.catch_angle), float(self.catch_rate), float(self.release_angle))
+        problems = modes.region_problems(self._P(), float(self.catch_level), float(self.release_angle))
         if int(self.mode_0) not in modes.MODES:
             problems.append(f"parameter mode_0 = {self.mode_0}; use 0 (swinging up) or 1 (balancing)")
         return problems

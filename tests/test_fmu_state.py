@@ -2,7 +2,8 @@
 
 Reference: the same FMU run without interruption, with the same scripted inputs. Continuing from a restored
 state must give bit-identical outputs (docs/fmus.md: the internal state - plant state, filter estimate
-and covariance, random generator - must be part of the FMU state, not only the registered variables).
+and covariance, random generator, the supervisor's mode - must be part of the FMU state, not only the registered
+variables).
 """
 import math
 
@@ -37,6 +38,35 @@ def lqr_inputs(k):
     return dict(q1=math.pi / 2 + 0.02 * math.sin(0.2 * k), q2=-0.01 * k / STEPS, qd1=0.1 * math.cos(0.3 * k), qd2=0.0)
 
 
+def lqr_turned_over_inputs(k):
+    """lqr_inputs with whole turns of both links (they matter with wrap_angles = 1 only)."""
+    u = lqr_inputs(k)
+    return dict(u, q1=u["q1"] + 2 * math.pi * (k % 3 - 1), q2=u["q2"] - 2 * math.pi * (k % 4 - 2))
+
+
+def swing_up_inputs(k):
+    return dict(q1=-math.pi / 2 + 0.8 * math.sin(0.1 * k), q2=0.4 * math.cos(0.13 * k), qd1=0.8 * math.cos(0.1 * k),
+                qd2=-0.52 * math.sin(0.13 * k))
+
+
+def supervisor_inputs(k):
+    """Swinging up (k < 8), caught (8 <= k < 16: in the catch region), then between the catch and the release angle
+    across SPLIT (16 <= k < 40: the mode stays what it was, so only the saved state knows it is balancing),
+    released (40 <= k < 46: beyond release_angle), caught again (k >= 52) after a pass in the band (46 <= k < 52)."""
+    if k < 8 or 40 <= k < 46:
+        offset = 1.0                              # beyond the default release angle, pi/4
+    elif 8 <= k < 16 or k >= 52:
+        offset = 0.01 * math.cos(0.5 * k)         # within the default catch angle, 0.015
+    else:
+        offset = 0.3 + 0.1 * math.sin(0.3 * k)    # between them
+    slow = 8 <= k < 16 or k >= 52
+    return dict(q1=math.pi / 2 + offset, q2=-0.5 * offset, qd1=0.05 if slow else 0.8, qd2=-0.02 if slow else -0.5,
+                tau_swing_up=0.4 * math.sin(0.3 * k), tau_balance=-0.2 * math.cos(0.2 * k))
+
+
+SUPERVISOR_OUTPUTS = ("tau", "mode", "switch_time", "switches")
+
+
 CASES = {  # id -> (model, parameters, scripted inputs, outputs)
     "plant": ("PendubotPlant", dict(q1_0=math.pi / 2 + 0.2, qd2_0=0.3), plant_inputs, ("q1", "q2", "qd1", "qd2", "energy")),
     "noise": ("NoiseSource", dict(seed=99, variance1=1e-2, variance2=1.0, variance3=0.0, variance4=1e-4),
@@ -55,6 +85,15 @@ CASES = {  # id -> (model, parameters, scripted inputs, outputs)
     "adaptive_velocity_sensors_predictor": ("AdaptiveKalmanEstimator", dict(form=1, sensors=4, **P0_WIDE),
                                             kalman_inputs, PAPER_ORDER + ("m1_est", "m2_est")),
     "lqr": ("LqrGain", dict(K2=-40.0), lqr_inputs, ("tau",)),
+    # the fixed parameter wrap_angles is part of the state: the new instance (wrap_angles = 0) takes 1 from it
+    "lqr_wrapped": ("LqrGain", dict(K2=-40.0, wrap_angles=1), lqr_turned_over_inputs, ("tau",)),
+    # a static law: the state is the inputs and the (tunable) parameters, which the new instance must take
+    "swing_up": ("SwingUpController", dict(kv=15.0, ke=500.0, tau_max=0.6, m2=0.09, b1=0.001), swing_up_inputs,
+                 ("tau", "energy_error")),
+    "supervisor": ("Supervisor", dict(), supervisor_inputs, SUPERVISOR_OUTPUTS),
+    # balancing from the start (mode_0 = 1, fixed), a wider catch region and a narrower release
+    "supervisor_balancing_at_start": ("Supervisor", dict(mode_0=1, catch_angle=0.05, catch_rate=0.1,
+                                                         release_angle=0.5), supervisor_inputs, SUPERVISOR_OUTPUTS),
 }
 
 
@@ -139,6 +178,27 @@ def test_noise_state_includes_the_generator(open_fmu):
     fresh = open_fmu(model)
     fresh.initialize(**parameters)
     assert run(fresh, inputs, outputs, 0, STEPS - SPLIT) != after_split
+
+
+@pytest.mark.parametrize("case", ["supervisor", "supervisor_balancing_at_start"])
+def test_supervisor_state_includes_the_mode(open_fmu, case):
+    """Sensitivity of the supervisor cases: the mode switches before and after SPLIT, and after SPLIT a fresh
+    instance (swinging up, no switch yet) given the same inputs shows other outputs; so the round trip above
+    restores the mode, the switch time and the count, not only the registered variables. Reference:
+    pendubot_modes.next_mode on the inputs (test_fmu_components checks the FMU against it step by step)."""
+    model, parameters, inputs, outputs = CASES[case]
+    fmu = open_fmu(model)
+    fmu.initialize(**parameters)
+    record = run(fmu, inputs, outputs, 0, STEPS)
+    modes = [row[1] for row in record]
+    switches = [row[3] for row in record]
+    assert switches[SPLIT - 1] >= 1 and switches[-1] > switches[SPLIT], switches   # switches on both sides
+    assert modes[SPLIT] == 1 and len(set(modes[SPLIT:])) == 2, modes   # balancing at SPLIT, then released
+    fresh = open_fmu(model, instance_name=f"{model}_fresh")
+    fresh.initialize(**dict(parameters, mode_0=0))
+    later = run(fresh, lambda k: inputs(SPLIT + k), outputs, 0, STEPS - SPLIT)
+    assert [row[1:] for row in later] != [row[1:] for row in record[SPLIT:]]
+    assert later[0][1] == 0 and later[0][0] == inputs(SPLIT)["tau_swing_up"]   # between the regions: not caught
 
 
 def test_state_keeps_a_pending_invalid_parameter(open_fmu):

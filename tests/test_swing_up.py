@@ -9,7 +9,8 @@ References:
   qd1 = 0;
 - the issue's acceptance checks on scenarios/swing_up_lqr.toml: |q1 - pi/2| < 0.05 rad and |q2| < 0.05 rad over
   the last 2 s (angles wrapped), the torque within its 1 N.m limit, the handover inside the catch region;
-- the catch region's default: half the +-0.03 rad from which the LQR balances at rest (region_of_attraction.toml).
+- the catch region's default P: the paper's LQR's Riccati solution by python-control; its level: half the largest
+  level from which that LQR balanced from all 60 sampled states (scenarios/sweeps/catch_region.toml).
 """
 import math
 
@@ -77,15 +78,37 @@ def test_the_torque_is_clipped_and_arrays_give_the_floats_bits():
 
 # --- the modes ---------------------------------------------------------------------------------------------------
 
-CATCH = (modes.CATCH_ANGLE, modes.CATCH_RATE, modes.RELEASE_ANGLE)
+P_PAPER, LEVEL, RELEASE = modes.PAPER_LQR_P, modes.CATCH_LEVEL, modes.RELEASE_ANGLE
 UP = math.pi / 2
 
 
+def test_the_default_p_is_the_papers_lqr_riccati_solution():
+    from pendubot.design import lqg
+    A, B = lqg.linear_model(P)
+    K, Pdesign = lqg.lqr_design(A, B)
+    np.testing.assert_allclose(np.array(P_PAPER), Pdesign, rtol=1e-9)   # python-control, this install: to rounding
+    np.testing.assert_allclose(K.ravel(), [-59.8531, -38.7811, -59.8290, -37.1507], atol=6e-5)   # the paper's K
+
+
+def test_the_cost_to_go_is_the_quadratic_form_of_the_wrapped_deviation():
+    x = np.array([0.01, -0.02, 0.005, 0.03])                 # [q1 - pi/2, qd1, q2, qd2]
+    s = (UP + x[0] + 2 * math.pi, x[2] - 2 * math.pi, x[1], x[3])   # turned over once each
+    assert modes.cost_to_go(s, P_PAPER) == pytest.approx(x @ np.array(P_PAPER) @ x, rel=1e-9)
+    assert math.isnan(modes.cost_to_go((math.nan, 0.0, 0.0, 0.0), P_PAPER))
+
+
+def on_level(direction, level):
+    """A state on the level set x' P x = level, in the direction [q1 - pi/2, qd1, q2, qd2]."""
+    d = np.array(direction, float)
+    x = d * math.sqrt(level / (d @ np.array(P_PAPER) @ d))
+    return (UP + x[0], x[2], x[1], x[3])
+
+
 @pytest.mark.parametrize("mode, s, expected", [
-    (modes.SWING_UP, (UP + 0.01, -0.01, 0.1, -0.1), modes.BALANCE),          # inside the catch region
-    (modes.SWING_UP, (UP + 0.01, 2 * math.pi - 0.01, 0.1, 0.0), modes.BALANCE),   # link 2 turned over: wrapped
-    (modes.SWING_UP, (UP + 0.02, 0.0, 0.0, 0.0), modes.SWING_UP),            # beyond catch_angle
-    (modes.SWING_UP, (UP, 0.0, 0.2, 0.0), modes.SWING_UP),                   # too fast
+    (modes.SWING_UP, on_level([0, 0, 1, 0.5], 0.9 * LEVEL), modes.BALANCE),       # inside the catch region
+    (modes.SWING_UP, on_level([0, 0, 1, 0.5], 1.1 * LEVEL), modes.SWING_UP),      # just outside
+    (modes.SWING_UP, (UP + 0.01, 2 * math.pi - 0.01, 0.0, 0.0), modes.BALANCE),   # link 2 turned over: wrapped
+    (modes.SWING_UP, (UP + 0.015, 0.015, 0.0, 0.0), modes.SWING_UP),   # small angles, but the LQR cannot catch them
     (modes.BALANCE, (UP + 0.5, 0.3, 2.0, 1.0), modes.BALANCE),               # between the regions: hysteresis
     (modes.BALANCE, (UP + 0.8, 0.0, 0.0, 0.0), modes.SWING_UP),              # beyond release_angle
     (modes.BALANCE, (UP, -0.8, 0.0, 0.0), modes.SWING_UP),
@@ -93,7 +116,7 @@ UP = math.pi / 2
     (modes.SWING_UP, (UP, 0.0, math.nan, 0.0), modes.SWING_UP),
 ])
 def test_next_mode(mode, s, expected):
-    assert modes.next_mode(mode, s, *CATCH) == expected
+    assert modes.next_mode(mode, s, P_PAPER, LEVEL, RELEASE) == expected
 
 
 def test_a_state_on_the_catch_edge_does_not_chatter():
@@ -101,22 +124,24 @@ def test_a_state_on_the_catch_edge_does_not_chatter():
     mode = modes.SWING_UP
     history = [mode]
     for k in range(200):
-        s = (UP + 0.016 * math.sin(0.3 * k), 0.0, 0.0, 0.0)   # in and out of |q1 - pi/2| <= 0.015
-        mode = modes.next_mode(mode, s, *CATCH)
+        s = on_level([1, 0, -1, 0], LEVEL * (1 + 0.2 * math.sin(0.3 * k)))
+        mode = modes.next_mode(mode, s, P_PAPER, LEVEL, RELEASE)
         history.append(mode)
     assert sum(a != b for a, b in zip(history, history[1:])) == 1
 
 
-@pytest.mark.parametrize("values, words", [
-    ((0.0, 0.15, 0.7), ["catch_angle = 0.0 must be a positive number"]),
-    ((0.015, math.nan, 0.7), ["catch_rate = nan"]),
-    ((0.1, 0.15, 0.05), ["release_angle = 0.05 must be larger than catch_angle = 0.1"]),
-    ((0.1, 0.15, 4.0), ["release_angle = 4.0 must be below pi"]),
+@pytest.mark.parametrize("changes, words", [
+    (dict(level=0.0), ["catch_level = 0.0 must be a positive number"]),
+    (dict(release=math.nan), ["release_angle = nan"]),
+    (dict(release=4.0), ["release_angle = 4.0 must be below pi"]),
+    (dict(P=[[1.0, 2.0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]), ["P is not symmetric"]),
+    (dict(P=[[-1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]), ["P must have a positive diagonal"]),
 ])
-def test_region_problems_name_the_parameter(values, words):
-    text = " ".join(modes.region_problems(*values))
+def test_region_problems_name_the_parameter(changes, words):
+    text = " ".join(modes.region_problems(changes.get("P", P_PAPER), changes.get("level", LEVEL),
+                                          changes.get("release", RELEASE)))
     assert all(w in text for w in words), text
-    assert modes.region_problems(*CATCH) == []
+    assert modes.region_problems(P_PAPER, LEVEL, RELEASE) == []
 
 
 # --- the scenario through the FMUs ---------------------------------------------------------------------------------
@@ -134,7 +159,7 @@ def test_it_swings_up_and_the_lqr_holds_it(swing_up):
     assert np.max(np.abs(wrapped(sig["plant.q1"][last] - UP))) < 0.05
     assert np.max(np.abs(wrapped(sig["plant.q2"][last]))) < 0.05
     assert swing_up.metrics["swung_up"] and swing_up.metrics["switches"] == 1
-    # measured: the handover at 37.6 s; the scenario's 60 s leave over 20 s of balancing
+    # measured: the handover at 28.6 s; the scenario's 60 s leave over 30 s of balancing
     assert 10.0 < swing_up.metrics["time_to_balance"] < t[-1] - 2.0
 
 
@@ -154,7 +179,7 @@ def test_the_handover_happens_inside_the_catch_region(swing_up):
     k = int(np.argmax(sig["supervisor.mode"] == modes.BALANCE))
     assert sig["supervisor.mode"][k - 1] == modes.SWING_UP
     s = tuple(sig[f"plant.{n}"][k] for n in ("q1", "q2", "qd1", "qd2"))
-    assert modes.in_catch_region(s, modes.CATCH_ANGLE, modes.CATCH_RATE)
+    assert modes.cost_to_go(s, P_PAPER) <= LEVEL           # the scenario's P: the paper's LQR, from [design]
     assert sig["supervisor.switch_time"][k] == pytest.approx(swing_up.time[k])
     # before it the supervisor passed on the swing-up torque, after it the LQR's
     assert sig["supervisor.tau"][k - 1] == sig["swing_up.tau"][k - 1]

@@ -50,8 +50,8 @@ def scripted_inputs(model):
         "SwingUpController": {"q1": -math.pi / 2 + 0.5 * np.sin(t), "q2": 0.3 * np.cos(1.3 * t),
                               "qd1": 0.5 * np.cos(t), "qd2": -0.39 * np.sin(1.3 * t)},
         # caught at t = 0 (at rest at upright), released near t = 2.1 s (q1 beyond pi/4 of upright)
-        "Supervisor": {"q1": math.pi / 2 + 0.9 * np.sin(0.6 * t) ** 3, "q2": 0.01 * np.sin(t),
-                       "qd1": 1.62 * np.sin(0.6 * t) ** 2 * np.cos(0.6 * t), "qd2": 0.01 * np.cos(t),
+        "Supervisor": {"q1": math.pi / 2 + 0.9 * np.sin(0.6 * t) ** 3, "q2": 0.002 * np.sin(t),
+                       "qd1": 1.62 * np.sin(0.6 * t) ** 2 * np.cos(0.6 * t), "qd2": 0.002 * np.cos(t),
                        "tau_swing_up": 0.5 * np.sin(t), "tau_balance": -0.3 * np.cos(2 * t)},
     }[model]
 
@@ -106,7 +106,7 @@ def reference(model):
         mode, switch_time, switches = modes.SWING_UP, -1.0, 0
         for k, j in enumerate(_held(n)):
             s = tuple(float(u[name][j]) for name in ("q1", "q2", "qd1", "qd2"))
-            now = modes.next_mode(mode, s, modes.CATCH_ANGLE, modes.CATCH_RATE, modes.RELEASE_ANGLE)
+            now = modes.next_mode(mode, s, modes.PAPER_LQR_P, modes.CATCH_LEVEL, modes.RELEASE_ANGLE)
             if now != mode:
                 mode, switch_time, switches = now, float(TIME[j]), switches + 1
             tau = u["tau_balance"][j] if mode == modes.BALANCE else u["tau_swing_up"][j]

@@ -115,7 +115,7 @@ def scenario_from_file(file, overrides=None):
     connections = [refs.connection(i, text) for i, text in enumerate(data.get("connections", []))]
     record = [refs.variable(("record", i), text, "record entry") for i, text in enumerate(data.get("record", []))]
     design = data.get("design", {})
-    for key in ("lqr_component", "kalman_component"):
+    for key in ("lqr_component", "kalman_component", "supervisor_component"):
         if key in design:
             refs.component(("design", key), design[key], f"design.{key}")
     events = [_event(refs, i, ev, start_s, stop_s) for i, ev in enumerate(data.get("events", []))]

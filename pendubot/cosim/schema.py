@@ -53,7 +53,8 @@ EXPERIMENT = {"start_s": Key("number", **SECONDS), "stop_s": Key("number", requi
               "step_s": Key("number", required=True, positive=True, **SECONDS), "mode": Key("string", choices=MODES)}
 COMPONENT = {"fmu": Key("string", required=True), "values": Key("table", each=Key("any"))}
 WEIGHTS = Key(("number", "list"))    # a scalar, a diagonal or a matrix; the design checks the shape
-DESIGN = {"lqr_component": Key("string"), "kalman_component": Key("string"), "lqr_Q": WEIGHTS, "lqr_R": WEIGHTS,
+DESIGN = {"lqr_component": Key("string"), "kalman_component": Key("string"), "supervisor_component": Key("string"),
+          "lqr_Q": WEIGHTS, "lqr_R": WEIGHTS,
           "lqr_method": Key("string", choices=("continuous", "discrete")), "Qn": WEIGHTS, "Rn": WEIGHTS,
           "Ts_s": Key("number", positive=True, **SECONDS),
           "plant": Key("table", keys={name: Key("number", positive=name in POSITIVE_PARAMETERS)

@@ -37,12 +37,18 @@ def _designed_values(scenario, d):
     A, B = lqg.linear_model(params)
     ts = float(d.get("Ts_s", scenario.step_s))
     designed = {}
+    if "supervisor_component" in d and "lqr_component" not in d:
+        raise scenario.error(("design", "supervisor_component"), "design.supervisor_component needs "
+                             "design.lqr_component: its catch region is a level set of that LQR's cost-to-go")
     if "lqr_component" in d:
         Q = _matrix(d.get("lqr_Q", np.diag(lqg.PAPER_LQR_Q).tolist()), 4, "design.lqr_Q", scenario)
         R = _matrix(d.get("lqr_R", 1.0), 1, "design.lqr_R", scenario)
         discrete = d.get("lqr_method", "continuous") == "discrete"   # the schema allows continuous and discrete
-        K = lqg.lqr_gain(A, B, Q, R, ts_s=ts if discrete else None).ravel()
-        designed[d["lqr_component"]] = {f"K{i + 1}": float(k) for i, k in enumerate(K)}
+        K, P = lqg.lqr_design(A, B, Q, R, ts_s=ts if discrete else None)
+        designed[d["lqr_component"]] = {f"K{i + 1}": float(k) for i, k in enumerate(K.ravel())}
+        if "supervisor_component" in d:   # its catch region is a level set of this LQR's cost-to-go
+            designed[d["supervisor_component"]] = {f"P_{i + 1}{j + 1}": float(P[i, j]) for i in range(4)
+                                                   for j in range(4)}
     if "kalman_component" in d:
         Qn = _matrix(d.get("Qn", np.diag(lqg.PAPER_QN).tolist()), 4, "design.Qn", scenario)
         Rn = d.get("Rn", np.diag(lqg.PAPER_RN_FOR_L).tolist())

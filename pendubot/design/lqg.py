@@ -49,12 +49,18 @@ def discretize_zoh(A, B, ts_s=TS_S):
 
 def lqr_gain(A, B, Q=PAPER_LQR_Q, R=PAPER_LQR_R, ts_s=None):
     """State-feedback gain K (1x4), u = -K x: continuous LQR when ts_s is None, else discrete on the ZOH model."""
+    return lqr_design(A, B, Q, R, ts_s)[0]
+
+
+def lqr_design(A, B, Q=PAPER_LQR_Q, R=PAPER_LQR_R, ts_s=None):
+    """(K, P): the gain and the Riccati solution (the cost-to-go x' P x, made exactly symmetric) of lqr_gain."""
     if ts_s is None:
-        K, _, _ = control.lqr(A, B, Q, R)
+        K, P, _ = control.lqr(A, B, Q, R)
     else:
         Ad, Bd = discretize_zoh(A, B, ts_s)
-        K, _, _ = control.dlqr(Ad, Bd, Q, R)
-    return np.asarray(K)
+        K, P, _ = control.dlqr(Ad, Bd, Q, R)
+    P = np.asarray(P)
+    return np.asarray(K), (P + P.T) / 2
 
 
 def continuous_kalman_gain(A, Qn=PAPER_QN, Rn=PAPER_RN_FOR_L, C=C_Y):

@@ -116,6 +116,11 @@ def load_sweep(path):
     if sweep.combine == "zip" and len({len(a.values) for a in sweep.axes}) > 1:
         raise file.error(("combine",), "combine = \"zip\" needs axes of equal length; lengths: "
                                        + ", ".join(f"{a.name}: {len(a.values)}" for a in sweep.axes))
+    if sweep.combine == "zip" and sweep.axes:
+        points = [json.dumps(p) for p in zip(*(a.values for a in sweep.axes))]
+        if len(set(points)) != len(points):
+            raise file.error(("axes",), "combine = \"zip\": two runs have the same values on every axis; give each "
+                                        "run once")
     if sweep.combine == "one_at_a_time":
         for a in sweep.axes:
             if a.default is None:
@@ -208,7 +213,8 @@ def _parse_axis(sweep, name, spec):
     default = spec.get("default")
     if default is not None and default not in values:
         raise sweep.error(key + ("default",), f"axis {name}: default = {default!r} must be one of its values")
-    if len({json.dumps(v) for v in values}) != len(values):
+    # zipped axes may repeat a value (a label of several runs); their runs are checked distinct as a whole
+    if sweep.combine != "zip" and len({json.dumps(v) for v in values}) != len(values):
         raise sweep.error(key, f"axis {name}: a value is listed twice; give each value once")
     return Axis(name, targets, values, op, origin, labels, default)
 
