@@ -22,7 +22,7 @@ PAPER_LQR_P = ((1164.5687467369098, 751.9378792601317, 1148.0344789501257, 699.4
                (699.4231841587855, 451.6489578443077, 689.5869714985297, 420.16143355432166))
 # the default catch level: half the largest level from which that LQR (torque limited to 1 N.m) balanced from
 # every one of the sampled states on it (scenarios/sweeps/catch_region.toml; docs/design.md, "Swing-up")
-CATCH_LEVEL = 0.08
+CATCH_LEVEL = 0.16
 RELEASE_ANGLE = math.pi / 4   # the sweeps' success criterion: beyond it the arm counts as fallen
 
 

@@ -13,6 +13,7 @@ import textwrap
 
 import pytest
 
+from controller_src import pendubot_modes as modes
 from pendubot.build.fmus import FMU_SOURCES
 from pendubot.model.states import PAPER_ORDER, PLANT_ORDER
 
@@ -49,13 +50,13 @@ GOOD_INPUTS = {
     "LqrGain": dict(q1=math.pi / 2 + 0.01, q2=0.0, qd1=0.02, qd2=0.0),
     "SwingUpController": dict(q1=-math.pi / 2 + 0.3, q2=-0.2, qd1=0.5, qd2=-0.1),
     # in the catch region: the first step switches to balancing (mode, switch_time and switches change once)
-    "Supervisor": dict(q1=math.pi / 2 + 0.01, q2=-0.01, qd1=0.1, qd2=0.0, tau_swing_up=0.3, tau_balance=-0.2),
+    "Supervisor": dict(q1=math.pi / 2 + 0.001, q2=-0.001, qd1=0.001, qd2=0.0, tau_swing_up=0.3, tau_balance=-0.2),
 }
 NOISY = dict(variance1=1e-2, variance2=1e-2, variance3=1e-2, variance4=1e-2)  # so a lost draw would show
 START = {"PendubotPlant": dict(q1_0=math.pi / 2 + 0.05), "NoiseSource": NOISY,
          "KalmanEstimator": dict(gain_mode=1), "ExtendedKalmanEstimator": dict(q1_0=math.pi / 2 + 0.1),
          "AdaptiveKalmanEstimator": dict(q1_0=math.pi / 2 + 0.05, sensors=4), "LqrGain": dict(wrap_angles=1),
-         "SwingUpController": dict(kv=15.0, tau_max=0.8), "Supervisor": dict(catch_angle=0.02)}
+         "SwingUpController": dict(kv=15.0, tau_max=0.8), "Supervisor": dict(catch_level=0.02)}
 
 
 def new_messages(fmu, mark):
@@ -179,15 +180,18 @@ PARAMETER_CASES = [  # (model, parameters, key words of the message)
     ("SwingUpController", dict(I2=math.nan), ["parameter I2 = nan is not finite"]),
     ("SwingUpController", dict(g=-9.81), ["parameter g = -9.81 must not be negative"]),
     ("SwingUpController", dict(b2=-0.01), ["parameter b2 = -0.01 must not be negative"]),
-    ("Supervisor", dict(release_angle=0.01), ["release_angle = 0.01 must be larger than catch_angle = 0.015",
-                                              "hysteresis"]),
-    ("Supervisor", dict(catch_angle=0.2, release_angle=0.2), ["release_angle = 0.2 must be larger than "
-                                                              "catch_angle = 0.2"]),
     ("Supervisor", dict(release_angle=3.5), ["release_angle = 3.5 must be below pi"]),
-    ("Supervisor", dict(catch_angle=0.0), ["parameter catch_angle = 0.0 must be a positive number"]),
-    ("Supervisor", dict(catch_rate=0.0), ["parameter catch_rate = 0.0 must be a positive number"]),
-    ("Supervisor", dict(catch_rate=math.nan), ["parameter catch_rate = nan must be a positive number"]),
+    ("Supervisor", dict(release_angle=0.0), ["parameter release_angle = 0.0 must be a positive number"]),
     ("Supervisor", dict(release_angle=math.inf), ["parameter release_angle = inf must be a positive number"]),
+    ("Supervisor", dict(catch_level=0.0), ["parameter catch_level = 0.0 must be a positive number"]),
+    ("Supervisor", dict(catch_level=-0.01), ["parameter catch_level = -0.01 must be a positive number"]),
+    ("Supervisor", dict(catch_level=math.nan), ["parameter catch_level = nan must be a positive number"]),
+    ("Supervisor", dict(P_12=1.0), ["P is not symmetric"]),
+    ("Supervisor", dict(P_43=0.0), ["P is not symmetric"]),
+    ("Supervisor", dict(P_33=-1.0), ["P must have a positive diagonal"]),
+    ("Supervisor", dict(P_11=0.0), ["P must have a positive diagonal"]),
+    ("Supervisor", dict(P_24=math.nan, P_42=math.nan), ["P has a non-finite entry"]),
+    ("Supervisor", dict(P_44=math.inf), ["P has a non-finite entry"]),
     ("Supervisor", dict(mode_0=2), ["parameter mode_0 = 2", "use 0 (swinging up) or 1 (balancing)"]),
     ("Supervisor", dict(mode_0=-1), ["parameter mode_0 = -1", "use 0 (swinging up) or 1 (balancing)"]),
 ]
@@ -225,9 +229,9 @@ TUNABLE_CASES = [  # invalid values set during the run, then repaired
     ("SwingUpController", dict(kv=-1.0), dict(kv=15.0), ["parameter kv = -1.0 must be a finite number >= 0"]),
     ("SwingUpController", dict(tau_max=0.0), dict(tau_max=0.8), ["parameter tau_max = 0.0 must be a positive"]),
     ("SwingUpController", dict(m1=math.nan), dict(m1=0.1), ["parameter m1 = nan is not finite"]),
-    ("Supervisor", dict(release_angle=0.01), dict(release_angle=math.pi / 4),
-     ["release_angle = 0.01 must be larger than catch_angle = 0.02"]),
-    ("Supervisor", dict(catch_rate=0.0), dict(catch_rate=0.15), ["parameter catch_rate = 0.0 must be a positive"]),
+    ("Supervisor", dict(release_angle=4.0), dict(release_angle=math.pi / 4), ["release_angle = 4.0 must be below pi"]),
+    ("Supervisor", dict(catch_level=0.0), dict(catch_level=0.02), ["parameter catch_level = 0.0 must be a positive"]),
+    ("Supervisor", dict(P_21=0.0), dict(P_21=modes.PAPER_LQR_P[1][0]), ["P is not symmetric"]),
 ]
 
 
@@ -355,7 +359,7 @@ SURVIVOR = textwrap.dedent(r"""
                       "ExtendedKalmanEstimator": dict(lc2=-1.0, Qn_12=1.0),
                       "AdaptiveKalmanEstimator": dict(mass_std=math.inf, Qn_12=1.0),
                       "LqrGain": dict(K1=math.nan, wrap_angles=3), "SwingUpController": dict(v_max=math.nan, m1=-1.0),
-                      "Supervisor": dict(catch_rate=math.inf, mode_0=7)}
+                      "Supervisor": dict(catch_level=math.inf, mode_0=7)}
     outputs = {"PendubotPlant": "q1", "NoiseSource": "y3", "KalmanEstimator": "q1",
                "ExtendedKalmanEstimator": "qd2", "AdaptiveKalmanEstimator": "m2_est", "LqrGain": "tau",
                "SwingUpController": "energy_error", "Supervisor": "mode"}   # mode: an Integer output

@@ -42,7 +42,7 @@ ANGLES = {
     "AdaptiveKalmanEstimator": {"y1", "y2", "q1", "q2", "q1_0", "q2_0"},
     "LqrGain": {"q1", "q2", "q1_op", "q2_op"},
     "SwingUpController": {"q1", "q2"},
-    "Supervisor": {"q1", "q2", "catch_angle", "release_angle"},
+    "Supervisor": {"q1", "q2", "release_angle"},   # catch_level and P_ij: x' P x has no unit of its own
 }
 RATES = {
     "PendubotPlant": {"qd1", "qd2", "qd1_0", "qd2_0"},
@@ -52,7 +52,7 @@ RATES = {
     "AdaptiveKalmanEstimator": {"y3", "y4", "qd1", "qd2", "qd1_0", "qd2_0"},
     "LqrGain": {"qd1", "qd2"},
     "SwingUpController": {"qd1", "qd2"},   # v_max is an acceleration (rad/s2)
-    "Supervisor": {"qd1", "qd2", "catch_rate"},
+    "Supervisor": {"qd1", "qd2"},
 }
 # Output -> the inputs it depends on directly (docs/fmus.md, the tables of each FMU).
 DEPENDENCIES = {
@@ -462,11 +462,11 @@ def test_swing_up_matches_swing_up_torque(open_fmu, parameters):
 
 
 def supervisor_inputs(k):
-    """Through the catch region (at the zero crossings of q1 - pi/2) and beyond release_angle (at the peaks), with
-    rates that are small only near upright: t = k h, q1 - pi/2 = 0.9 sin(2 t)^3."""
+    """Through the catch region (x' P x <= catch_level near the zero crossings of q1 - pi/2, where qd1 is small
+    too) and beyond release_angle (at the peaks): t = k h, q1 - pi/2 = 0.9 sin(2 t)^3 and qd1 its rate."""
     t = k * STEP_S
-    return dict(q1=math.pi / 2 + 0.9 * math.sin(2 * t) ** 3, q2=0.01 * math.sin(t),
-                qd1=5.4 * math.sin(2 * t) ** 2 * math.cos(2 * t), qd2=0.01 * math.cos(t),
+    return dict(q1=math.pi / 2 + 0.9 * math.sin(2 * t) ** 3, q2=0.001 * math.sin(t),
+                qd1=5.4 * math.sin(2 * t) ** 2 * math.cos(2 * t), qd2=0.001 * math.cos(t),
                 tau_swing_up=0.5 * math.sin(3 * t), tau_balance=-0.3 * math.cos(2 * t))
 
 
@@ -476,8 +476,8 @@ SUPERVISOR_OUTPUTS = ("tau", "mode", "switch_time", "switches")
 def supervisor_reference(parameters, steps):
     """(tau, mode, switch_time, switches) at every communication point t_k = k h, from pendubot_modes: the mode
     there follows from the inputs there and the mode committed by the steps before."""
-    region = [parameters.get(name, default) for name, default in (
-        ("catch_angle", modes.CATCH_ANGLE), ("catch_rate", modes.CATCH_RATE), ("release_angle", modes.RELEASE_ANGLE))]
+    P = [[parameters.get(f"P_{i + 1}{j + 1}", modes.PAPER_LQR_P[i][j]) for j in range(4)] for i in range(4)]
+    region = [P, parameters.get("catch_level", modes.CATCH_LEVEL), parameters.get("release_angle", modes.RELEASE_ANGLE)]
     mode, switch_time, switches = parameters.get("mode_0", modes.SWING_UP), -1.0, 0
     out = []
     for k in range(steps):
@@ -491,8 +491,9 @@ def supervisor_reference(parameters, steps):
 
 @pytest.mark.parametrize("parameters", [
     {},
-    dict(catch_angle=0.05, catch_rate=0.5, release_angle=0.3, mode_0=1),
-], ids=["defaults", "wide_catch_balancing_at_start"])
+    dict(catch_level=0.05, release_angle=0.3, mode_0=1,
+         **{f"P_{i + 1}{j + 1}": 0.5 * modes.PAPER_LQR_P[i][j] for i in range(4) for j in range(4)}),
+], ids=["defaults", "own_P_wide_catch_balancing_at_start"])
 def test_supervisor_matches_next_mode(open_fmu, parameters):
     steps = 400
     fmu = open_fmu("Supervisor")
@@ -540,7 +541,7 @@ INSTANCE_PARAMETERS = {  # two instances per model, with different parameters or
     "AdaptiveKalmanEstimator": (dict(sensors=4), dict(q1_0=math.pi / 2 + 0.05, m1=0.12, sensors=4)),
     "LqrGain": (dict(), dict(K1=-30.0)),
     "SwingUpController": (dict(), dict(kv=10.0, m2=0.09)),
-    "Supervisor": (dict(), dict(catch_angle=0.05, catch_rate=0.5, mode_0=1)),
+    "Supervisor": (dict(), dict(catch_level=0.05, mode_0=1)),
 }
 WATCH = {"PendubotPlant": PLANT_ORDER, "NoiseSource": ("y1", "y2", "y3", "y4"),
          "KalmanEstimator": KALMAN_OUTPUTS, "ExtendedKalmanEstimator": KALMAN_OUTPUTS,
@@ -560,8 +561,9 @@ def drive(fmu, model, k):
     elif model == "SwingUpController":
         fmu.set(**dict(zip(PLANT_ORDER, swing_up_state(k))))
     elif model == "Supervisor":   # caught at k = 0 (mode_0 = 0) or held (mode_0 = 1), released near k = 15
-        fmu.set(q1=math.pi / 2 + 0.9 * math.sin(0.1 * k) ** 3, q2=0.01 * math.cos(0.2 * k), qd1=0.1 * math.cos(0.1 * k),
-                qd2=0.0, tau_swing_up=0.2 * math.sin(0.3 * k), tau_balance=-0.1 * math.cos(0.2 * k))
+        fmu.set(q1=math.pi / 2 + 0.9 * math.sin(0.1 * k) ** 3, q2=0.001 * math.cos(0.2 * k),
+                qd1=0.001 * math.cos(0.1 * k), qd2=0.0, tau_swing_up=0.2 * math.sin(0.3 * k),
+                tau_balance=-0.1 * math.cos(0.2 * k))
     else:
         fmu.set(q1=math.pi / 2 + 0.01 * math.sin(0.3 * k), q2=0.01, qd1=0.0, qd2=0.02)
 

@@ -195,15 +195,16 @@ def legal_values(st):
                 "tau_max": st.floats(1e-3, 10.0)}
     swing_up.update({name: plant[name] for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1",
                                                     "b2")})
-    # the state in and out of the catch region (near upright, slow) and beyond the release angle; catch_angle
-    # below release_angle below pi whatever is drawn
-    supervisor = {"q1": st.one_of(around(HALF_PI, 0.05), around(HALF_PI, 4.0)),
-                  "q2": st.one_of(around(0.0, 0.05), around(0.0, 4.0)),
-                  "qd1": st.one_of(around(0.0, 0.3), around(0.0, 10.0)),
-                  "qd2": st.one_of(around(0.0, 0.3), around(0.0, 10.0)),
+    # the state in and out of the catch region (x' P x <= catch_level: within a few mrad and mrad/s of upright
+    # with the default P) and beyond the release angle; P's diagonal scaled (P stays symmetric)
+    supervisor = {"q1": st.one_of(around(HALF_PI, 0.003), around(HALF_PI, 4.0)),
+                  "q2": st.one_of(around(0.0, 0.003), around(0.0, 4.0)),
+                  "qd1": st.one_of(around(0.0, 0.003), around(0.0, 10.0)),
+                  "qd2": st.one_of(around(0.0, 0.003), around(0.0, 10.0)),
                   "tau_swing_up": around(0.0, 2.0), "tau_balance": around(0.0, 2.0),
-                  "catch_angle": st.floats(1e-3, 0.1), "catch_rate": st.floats(1e-3, 1.0),
-                  "release_angle": st.floats(0.2, 3.0), "mode_0": st.integers(0, 1)}
+                  "catch_level": st.floats(1e-4, 1.0), "release_angle": st.floats(0.2, 3.0),
+                  "mode_0": st.integers(0, 1)}
+    supervisor.update({f"P_{i}{i}": st.floats(100.0, 3000.0) for i in range(1, 5)})   # the default's: 420 .. 1165
     return {"PendubotPlant": plant, "NoiseSource": noise, "KalmanEstimator": kalman, "ExtendedKalmanEstimator": ekf,
             "AdaptiveKalmanEstimator": adaptive, "LqrGain": lqr, "SwingUpController": swing_up,
             "Supervisor": supervisor}

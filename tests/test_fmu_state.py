@@ -50,18 +50,20 @@ def swing_up_inputs(k):
 
 
 def supervisor_inputs(k):
-    """Swinging up (k < 8), caught (8 <= k < 16: in the catch region), then between the catch and the release angle
-    across SPLIT (16 <= k < 40: the mode stays what it was, so only the saved state knows it is balancing),
-    released (40 <= k < 46: beyond release_angle), caught again (k >= 52) after a pass in the band (46 <= k < 52)."""
+    """Swinging up (k < 8), caught (8 <= k < 16: in the catch region, x' P x <= catch_level), then between the catch
+    region and the release angle across SPLIT (16 <= k < 40: the mode stays what it was, so only the saved state
+    knows it is balancing), released (40 <= k < 46: beyond release_angle), caught again (k >= 52) after a pass
+    between them (46 <= k < 52)."""
+    caught = 8 <= k < 16 or k >= 52
     if k < 8 or 40 <= k < 46:
         offset = 1.0                              # beyond the default release angle, pi/4
-    elif 8 <= k < 16 or k >= 52:
-        offset = 0.01 * math.cos(0.5 * k)         # within the default catch angle, 0.015
+    elif caught:
+        offset = 0.001 * math.cos(0.5 * k)        # x' P x < 0.005 with the paper's P: caught at level 0.01
     else:
         offset = 0.3 + 0.1 * math.sin(0.3 * k)    # between them
-    slow = 8 <= k < 16 or k >= 52
-    return dict(q1=math.pi / 2 + offset, q2=-0.5 * offset, qd1=0.05 if slow else 0.8, qd2=-0.02 if slow else -0.5,
-                tau_swing_up=0.4 * math.sin(0.3 * k), tau_balance=-0.2 * math.cos(0.2 * k))
+    return dict(q1=math.pi / 2 + offset, q2=-0.5 * offset, qd1=0.001 if caught else 0.8,
+                qd2=-0.0005 if caught else -0.5, tau_swing_up=0.4 * math.sin(0.3 * k),
+                tau_balance=-0.2 * math.cos(0.2 * k))
 
 
 SUPERVISOR_OUTPUTS = ("tau", "mode", "switch_time", "switches")
@@ -91,9 +93,9 @@ CASES = {  # id -> (model, parameters, scripted inputs, outputs)
     "swing_up": ("SwingUpController", dict(kv=15.0, ke=500.0, tau_max=0.6, m2=0.09, b1=0.001), swing_up_inputs,
                  ("tau", "energy_error")),
     "supervisor": ("Supervisor", dict(), supervisor_inputs, SUPERVISOR_OUTPUTS),
-    # balancing from the start (mode_0 = 1, fixed), a wider catch region and a narrower release
-    "supervisor_balancing_at_start": ("Supervisor", dict(mode_0=1, catch_angle=0.05, catch_rate=0.1,
-                                                         release_angle=0.5), supervisor_inputs, SUPERVISOR_OUTPUTS),
+    # balancing from the start (mode_0 = 1, fixed), its own P, a wider catch region and a narrower release
+    "supervisor_balancing_at_start": ("Supervisor", dict(mode_0=1, catch_level=0.05, release_angle=0.5, P_11=2000.0,
+                                                         P_44=300.0), supervisor_inputs, SUPERVISOR_OUTPUTS),
 }
 
 
