@@ -16,7 +16,7 @@ covariance(form) gives the error covariance of that estimate: P(k|k) or P(k|k-1)
 """
 import math
 
-from .pendubot_sums import dot
+from .pendubot_sums import dot, is_positive_definite  # noqa: F401 (is_positive_definite: also for users)
 
 MEASURED = (0, 2, 1, 3)   # the state index of y1 .. y4: q1, q2 (the paper's two sensors), then qd1, qd2
 SENSOR_COUNTS = (2, 4)    # angles only, or angles and velocities
@@ -74,22 +74,6 @@ def sensor_blocks(Rn, M, sensors):
 
 def identity(n):
     return [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
-
-
-def is_positive_definite(a):
-    """Cholesky test; a must be symmetric."""
-    n = len(a)
-    low = [[0.0] * n for _ in range(n)]
-    for i in range(n):
-        for j in range(i + 1):
-            s = a[i][j] - dot(low[i][:j], low[j][:j])
-            if i == j:
-                if not s > 0.0:
-                    return False
-                low[i][i] = math.sqrt(s)
-            else:
-                low[i][j] = s / low[j][j]
-    return True
 
 
 def covariance_problems(name, a, allow_semidefinite=False):

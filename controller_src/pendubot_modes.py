@@ -10,7 +10,7 @@ chatter on the edge of either.
 import math
 
 from .pendubot_lqr import deviation
-from .pendubot_sums import dot
+from .pendubot_sums import dot, is_positive_definite
 
 SWING_UP, BALANCE = 0, 1
 MODES = (SWING_UP, BALANCE)
@@ -54,8 +54,8 @@ def region_problems(P, catch_level, release_angle):
         problems.append("P has a non-finite entry; give the Riccati solution of the balancing LQR's design")
     elif any(P[i][j] != P[j][i] for i in range(4) for j in range(i)):
         problems.append("P is not symmetric; give the Riccati solution of the balancing LQR's design")
-    elif not all(P[i][i] > 0.0 for i in range(4)):
-        problems.append("P must have a positive diagonal (a Riccati solution of an LQR design is positive definite)")
+    elif not is_positive_definite(P):
+        problems.append("P is not positive definite; give the Riccati solution of the balancing LQR's design (it is)")
     for name, value in (("catch_level", catch_level), ("release_angle", release_angle)):
         if not (math.isfinite(value) and value > 0.0):
             problems.append(f"parameter {name} = {value} must be a positive number")

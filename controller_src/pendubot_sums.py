@@ -1,5 +1,6 @@
-"""Sums the controller-side plain modules share (pendubot_kalman, pendubot_lqr). Standard library only (bundled in
-the KalmanEstimator and LqrGain FMUs)."""
+"""Sums the controller-side plain modules share (pendubot_kalman, pendubot_lqr, pendubot_modes): the dot product
+and a Cholesky test. Standard library only (bundled in the FMUs whose modules use them)."""
+import math
 
 
 def dot(a, b):
@@ -9,3 +10,19 @@ def dot(a, b):
     for x, y in zip(a, b):
         total += x * y
     return total
+
+
+def is_positive_definite(a):
+    """Cholesky test; a must be symmetric."""
+    n = len(a)
+    low = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i][j] - dot(low[i][:j], low[j][:j])
+            if i == j:
+                if not s > 0.0:
+                    return False
+                low[i][i] = math.sqrt(s)
+            else:
+                low[i][j] = s / low[j][j]
+    return True

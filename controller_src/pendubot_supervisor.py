@@ -88,8 +88,8 @@ class Supervisor(Fmi2Slave):
 
     def advance(self, t, h):
         mode = self._mode_now()
-        if mode != self._mode:
-            self._mode, self._switch_time, self._switches = mode, t, self._switches + 1
+        if mode != self._mode:   # the time _switch_time_now reported (t within the guard's tolerance of it)
+            self._mode, self._switch_time, self._switches = mode, self._next_time, self._switches + 1
 
     def internal_state(self):
         return {"mode": self._mode, "switch_time": self._switch_time, "switches": self._switches}

@@ -50,11 +50,17 @@ class SwingUpController(Fmi2Slave):
         return tuple(float(getattr(self, name)) for name, _, _, _ in GAINS)
 
     def _torque(self):
-        return su.swing_up_torque(dyn.parameters_of(self), self._state(), self._gains(), float(self.tau_max))
+        try:
+            return su.swing_up_torque(dyn.parameters_of(self), self._state(), self._gains(), float(self.tau_max))
+        except ArithmeticError:   # a model parameter_problems refuses (e.g. no inertia of link 2): no torque
+            return math.nan
 
     def _energy_error(self):
         p = dyn.parameters_of(self)
-        return su.upright_link2_energy(p) - su.link2_energy(p, self._state())[0]
+        try:
+            return su.upright_link2_energy(p) - su.link2_energy(p, self._state())[0]
+        except ArithmeticError:
+            return math.nan
 
     def parameter_problems(self):
         problems = dyn.parameter_problems({n: float(getattr(self, n)) for n in dyn.MODEL_PARAMETERS})

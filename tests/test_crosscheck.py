@@ -11,7 +11,7 @@ from fmpy.util import read_ref_opt_file
 from pendubot.build import crosscheck
 
 MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
-          "LqrGain")
+          "LqrGain", "SwingUpController", "Supervisor")
 
 
 def simulate_and_record(repo, model):

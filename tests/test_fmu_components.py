@@ -514,8 +514,9 @@ def test_supervisor_matches_next_mode(open_fmu, parameters):
 
 def test_supervisor_switch_time_does_not_move_without_a_switch(open_fmu):
     """switch_time is the time of the last switch: read at the communication point where the switch is found and
-    at every later one until the next switch, it is one value, t_k as the master counts it (t_k = k h, the time it
-    passes to doStep). Reference: supervisor_reference."""
+    at every later one until the next switch, it is one value: t_k as the FMU counts the communication points (the
+    previous doStep's t + h; the output is read before doStep(t_k) passes the master's t_k, which may differ in
+    the last bit). Reference: supervisor_reference, to rounding."""
     steps = 400
     fmu = open_fmu("Supervisor")
     fmu.initialize()
@@ -528,7 +529,7 @@ def test_supervisor_switch_time_does_not_move_without_a_switch(open_fmu):
     moved = [(k, seen[k], seen[k + 1]) for k in range(steps - 1)
              if seen[k] != seen[k + 1] and expected[k + 1][3] == expected[k][3]]
     assert moved == [], f"switch_time changed without a switch (k, before, after): {moved}"
-    assert seen == [row[2] for row in expected]
+    assert seen == pytest.approx([row[2] for row in expected], rel=0, abs=1e-12)
 
 
 # --- several instances in one process ------------------------------------------------------------------------

@@ -196,7 +196,8 @@ def legal_values(st):
     swing_up.update({name: plant[name] for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "I1", "I2", "g", "b1",
                                                     "b2")})
     # the state in and out of the catch region (x' P x <= catch_level: within a few mrad and mrad/s of upright
-    # with the default P) and beyond the release angle; P's diagonal scaled (P stays symmetric)
+    # with the default P) and beyond the release angle; P's diagonal raised (P stays symmetric positive definite:
+    # the default is close to singular, so a lower diagonal entry may not be legal)
     supervisor = {"q1": st.one_of(around(HALF_PI, 0.003), around(HALF_PI, 4.0)),
                   "q2": st.one_of(around(0.0, 0.003), around(0.0, 4.0)),
                   "qd1": st.one_of(around(0.0, 0.003), around(0.0, 10.0)),
@@ -204,7 +205,8 @@ def legal_values(st):
                   "tau_swing_up": around(0.0, 2.0), "tau_balance": around(0.0, 2.0),
                   "catch_level": st.floats(1e-4, 1.0), "release_angle": st.floats(0.2, 3.0),
                   "mode_0": st.integers(0, 1)}
-    supervisor.update({f"P_{i}{i}": st.floats(100.0, 3000.0) for i in range(1, 5)})   # the default's: 420 .. 1165
+    diagonal = (1164.5687467369098, 485.5535313975451, 1132.1953439301647, 420.16143355432166)   # the default P's
+    supervisor.update({f"P_{i}{i}": st.floats(1.0, 3.0).map(lambda f, p=p: p * f) for i, p in enumerate(diagonal, 1)})
     return {"PendubotPlant": plant, "NoiseSource": noise, "KalmanEstimator": kalman, "ExtendedKalmanEstimator": ekf,
             "AdaptiveKalmanEstimator": adaptive, "LqrGain": lqr, "SwingUpController": swing_up,
             "Supervisor": supervisor}

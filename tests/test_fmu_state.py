@@ -12,6 +12,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 
 from controller_src import pendubot_kalman as kf
+from controller_src import pendubot_modes as modes
 from controller_src import pendubot_kalman_defaults as kd
 from pendubot.model.states import PAPER_ORDER
 
@@ -58,7 +59,7 @@ def supervisor_inputs(k):
     if k < 8 or 40 <= k < 46:
         offset = 1.0                              # beyond the default release angle, pi/4
     elif caught:
-        offset = 0.001 * math.cos(0.5 * k)        # x' P x < 0.005 with the paper's P: caught at level 0.01
+        offset = 0.001 * math.cos(0.5 * k)        # x' P x < 0.002 with the paper's P: caught at any level above
     else:
         offset = 0.3 + 0.1 * math.sin(0.3 * k)    # between them
     return dict(q1=math.pi / 2 + offset, q2=-0.5 * offset, qd1=0.001 if caught else 0.8,
@@ -94,8 +95,10 @@ CASES = {  # id -> (model, parameters, scripted inputs, outputs)
                  ("tau", "energy_error")),
     "supervisor": ("Supervisor", dict(), supervisor_inputs, SUPERVISOR_OUTPUTS),
     # balancing from the start (mode_0 = 1, fixed), its own P, a wider catch region and a narrower release
-    "supervisor_balancing_at_start": ("Supervisor", dict(mode_0=1, catch_level=0.05, release_angle=0.5, P_11=2000.0,
-                                                         P_44=300.0), supervisor_inputs, SUPERVISOR_OUTPUTS),
+    "supervisor_balancing_at_start": ("Supervisor", dict(mode_0=1, catch_level=0.1, release_angle=0.5,
+                                                         **{f"P_{i + 1}{j + 1}": 0.5 * modes.PAPER_LQR_P[i][j]
+                                                            for i in range(4) for j in range(4)}),
+                                      supervisor_inputs, SUPERVISOR_OUTPUTS),
 }
 
 

@@ -6,7 +6,7 @@
   that must be refused);
 - resource URIs in every file: form, from a folder whose name has a space, a non-ASCII letter and the text "%20";
 - a host that frees its instances from an exit handler, with long unzip paths, 20 runs of 20;
-- valgrind memcheck over a whole run of the four FMUs (exit handlers included) reports no error;
+- valgrind memcheck over a whole run of the FMUs (exit handlers included) reports no error;
 - fmi-sim with an invalid parameter exits non-zero and shows the FMU's message.
 Every native run has an empty environment (no LD_PRELOAD, PYTHONHOME, PATH).
 """
@@ -26,7 +26,7 @@ pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() !=
                                 reason="the FMU proxy is built for linux64 (x86_64) only")
 
 MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
-          "LqrGain")
+          "LqrGain", "SwingUpController", "Supervisor")
 FUZZ_SEQUENCES = int(os.environ.get("PENDUBOT_C_FUZZ_SEQUENCES", 500))
 UNUSUAL = "dir ü %20 x"  # a space, a non-ASCII letter, and "%20", which pythonfmu itself would turn into a space
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -138,6 +138,11 @@ INVALID_PARAMETERS = [
     ("NoiseSource", "variance1", "-1", "variance1 = -1.0"),
     ("KalmanEstimator", "form", "7", "form = 7"),
     ("LqrGain", "K1", "NaN", "K1..K4"),
+    ("LqrGain", "wrap_angles", "2", "wrap_angles = 2"),           # a fixed Integer parameter
+    ("SwingUpController", "tau_max", "0", "tau_max = 0.0 must be a positive number"),
+    ("SwingUpController", "kv", "-1", "kv = -1.0 must be a finite number >= 0"),
+    ("Supervisor", "mode_0", "2", "mode_0 = 2; use 0 (swinging up) or 1 (balancing)"),
+    ("Supervisor", "catch_level", "-1", "catch_level = -1.0 must be a positive number"),
 ]
 
 

@@ -9,7 +9,8 @@ explicitly). The tools differ only in how they compute the communication step: f
 h = 0.01 on every call, fmpy passes (k + 1) h - k h, which differs from 0.01 in the last bits, and fmpy
 interpolates the input table itself. The plant integrates over h, so its trajectory differs by rounding
 (measured: 4.2e-14 over 4 s; the ExtendedKalmanEstimator integrates its model over h too); NoiseSource differs by
-3.5e-18, LqrGain and KalmanEstimator not at all.
+3.5e-18, the Supervisor's tau (a torque input passed on) by 8.7e-19, LqrGain, KalmanEstimator and
+SwingUpController not at all.
 1e-12 allows for that and for nothing else.
 """
 import hashlib
@@ -40,7 +41,7 @@ STEP_S = 0.01
 N_STEPS = 400                 # 4 s
 TOLERANCE = 1e-12
 MODELS = ("PendubotPlant", "LqrGain", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator",
-          "AdaptiveKalmanEstimator")
+          "AdaptiveKalmanEstimator", "SwingUpController", "Supervisor")
 
 
 def _scripted_inputs(model):
@@ -57,6 +58,13 @@ def _scripted_inputs(model):
                                     "u": 0.05 * np.sin(t)},
         "AdaptiveKalmanEstimator": {"y1": math.pi / 2 + 0.01 * np.cos(2 * t), "y2": 0.005 * np.sin(3 * t),
                                     "u": 0.05 * np.sin(t)},
+        # around hanging down, through torques inside and at the clip (tau_max = 1 N.m: 114 of the 401 points)
+        "SwingUpController": {"q1": -math.pi / 2 + 0.3 * np.sin(t), "q2": 0.18 * np.cos(1.3 * t),
+                              "qd1": 0.3 * np.cos(t), "qd2": -0.234 * np.sin(1.3 * t)},
+        # caught near the zero crossings of q1 - pi/2 (t = 0, pi/2, pi), released beyond pi/4 in between
+        "Supervisor": {"q1": math.pi / 2 + 0.9 * np.sin(2 * t) ** 3, "q2": 0.001 * np.sin(t),
+                       "qd1": 5.4 * np.sin(2 * t) ** 2 * np.cos(2 * t), "qd2": 0.001 * np.cos(t),
+                       "tau_swing_up": 0.5 * np.sin(3 * t), "tau_balance": -0.3 * np.cos(2 * t)},
     }[model]
     table = np.zeros(len(t), dtype=[("time", float)] + [(name, float) for name in signals])
     table["time"] = t
@@ -141,11 +149,20 @@ def test_fmi_sim_runs_each_fmu_without_python_and_matches_fmpy(fmus, model, tmp_
     np.testing.assert_array_equal(result["time"], reference["time"])
     names = [n for n in result.dtype.names if n != "time"]
     assert names, "fmi-sim wrote no outputs"
-    differences = _max_difference(result, reference, names)
+    # every output, the Integer ones too (the Supervisor's mode and switches: fmi-sim writes them as integers,
+    # read here as floats, fmpy records them as int32); those must be equal, not close
+    assert sorted(names) == sorted(n for n in reference.dtype.names if n != "time")
+    integers = [n for n in names if reference.dtype[n].kind in "iu"]
+    for name in integers:
+        np.testing.assert_array_equal(result[name], reference[name], err_msg=f"{model}.{name}: fmi-sim vs fmpy")
+    differences = _max_difference(result, reference, [n for n in names if n not in integers])
     assert max(differences.values()) <= TOLERANCE, f"{model}: fmi-sim vs fmpy {differences}"
 
 
-# ---- a C host: all four FMUs in one Python-free process, clean exit ----
+# ---- a C host: all FMUs in one Python-free process, clean exit ----
+# (native/fmi2_host reads Real outputs only, with fmi2GetReal: host_spec lists those. The Supervisor's Integer
+# outputs mode and switches are compared by the fmi-sim test above; the C host sets no inputs, so here every FMU
+# runs from its start values)
 
 def test_c_host_runs_all_fmus_in_one_process_and_exits_cleanly(fmus, c_host, tmp_path, host_spec):
     specs, columns = [], ["time"]

@@ -251,6 +251,20 @@ def test_libcosim_runs_the_velocity_sensors_and_the_other_filters_as_our_jacobi_
     assert worst < 1e-9, f"libcosim and our Jacobi mode differ by {worst}"
 
 
+@pytest.mark.parametrize("name", ["swing_up_lqr", "swing_up_lqg"])
+def test_libcosim_runs_the_swing_up_as_our_jacobi_mode(libcosim, name, tmp_path):
+    # the SwingUpController and the Supervisor (Integer outputs, wrapped angles in the LQR) in libcosim; over 60 s
+    # the runs go from hanging down through the whole swing, so every branch of the law and the modes is compared
+    path = _scenario_copy(tmp_path, name, lambda text: text)
+    jacobi = run_scenario(path, mode="jacobi", **QUIET)
+    assert jacobi.status == "ok", jacobi.error
+    ssp = export_ssp(path, tmp_path / f"{name}.ssp", **QUIET)
+    time, signals = libcosim.run_ssp_in_libcosim(ssp, 60.0, 0.01, list(jacobi.signals))
+    worst = max(float(np.max(np.abs(signals[n] - jacobi.signals[n]))) for n in jacobi.signals)
+    assert worst < 1e-9, f"libcosim and our Jacobi mode differ by {worst}"
+    assert np.ptp(jacobi.signals["plant.q1"]) > 2.0   # the swing happened (it need not end balanced with delays)
+
+
 def test_libcosim_only_warns_about_a_misspelt_parameter(exported, libcosim, tmp_path):
     """Why the exporter checks every name: libcosim runs a misspelt binding with the FMU's default instead."""
     misspelt = rewrite_ssd(exported["lqr_nominal"], tmp_path / "misspelt.ssp",

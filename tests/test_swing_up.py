@@ -135,7 +135,8 @@ def test_a_state_on_the_catch_edge_does_not_chatter():
     (dict(release=math.nan), ["release_angle = nan"]),
     (dict(release=4.0), ["release_angle = 4.0 must be below pi"]),
     (dict(P=[[1.0, 2.0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]), ["P is not symmetric"]),
-    (dict(P=[[-1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]), ["P must have a positive diagonal"]),
+    (dict(P=[[-1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]), ["P is not positive definite"]),
+    (dict(P=[[1.0, 1e4, 0, 0], [1e4, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]), ["P is not positive definite"]),
 ])
 def test_region_problems_name_the_parameter(changes, words):
     text = " ".join(modes.region_problems(changes.get("P", P_PAPER), changes.get("level", LEVEL),

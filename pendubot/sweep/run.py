@@ -147,7 +147,7 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
         _execute(executor, tasks, partial(run_task, fmu=fn), out, bar, log, skipped)
         if todo:
             took = time.perf_counter() - started
-            log(f"ran {len(todo)} runs in {took:.1f} s ({len(todo) / took:.0f} runs/s)")
+            log(f"ran {len(todo)} runs in {took:.1f} s ({len(todo) / took:.3g} runs/s)")
         table = consolidate(out, sweep, specs)
         verdict = _write_verification(out, table, sample)
         summary = summarize(table, sweep)
