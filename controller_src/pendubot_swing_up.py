@@ -26,7 +26,7 @@ from . import pendubot_dynamics as dyn
 from .pendubot_lqr import wrapped
 
 GAIN_NAMES = ("kpos", "ke", "k", "kv", "v_max")
-DEFAULT_GAINS = (0.3, 1000.0, 2.0, 20.0, 30.0)   # chosen by a gain sweep (docs/design.md, "Swing-up")
+DEFAULT_GAINS = (0.3, 1000.0, 2.0, 20.0, 30.0)   # from a search over 144 gain sets (docs/design.md, "Swing-up")
 # 1 N.m: 1.76 times the torque that holds both links horizontal ((beta4 + beta5) g = 0.567 N.m with Table 2), so
 # the motor lifts the arm with a margin but cannot throw link 2 up in one stroke
 TAU_MAX = 1.0

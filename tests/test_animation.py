@@ -40,5 +40,7 @@ def test_the_command_names_what_is_missing(tmp_path, capsys):
     assert "has no column arm.q1; name the plant instance with --plant" in capsys.readouterr().err
     assert main(["animate", str(tmp_path / "nowhere")]) == 2
     assert "does not exist" in capsys.readouterr().err
+    assert main(["animate", str(tmp_path), "--speed", "0"]) == 2
+    assert "must be positive" in capsys.readouterr().err
     assert main(["animate", str(tmp_path), "--fps", "5", "--speed", "4"]) == 0   # no supervisor column: one colour
     assert (tmp_path / "animation.gif").is_file()
