@@ -3,8 +3,9 @@ and several instances in one process.
 
 References: the plain modules the FMUs wrap (plant_src.pendubot_dynamics, controller_src.pendubot_noise,
 controller_src.pendubot_kalman with controller_src.pendubot_kalman_defaults, controller_src.pendubot_lqr,
-controller_src.pendubot_swing_up, controller_src.pendubot_modes), run here in the test process on the same inputs; scipy's DOP853 for the plant's accuracy; docs/fmus.md for
-the interface (units, dependencies, default experiment).
+controller_src.pendubot_swing_up, controller_src.pendubot_modes), run here in the test process on the same
+inputs; scipy's DOP853 for the plant's accuracy; docs/fmus.md for the interface (units, dependencies, default
+experiment).
 """
 import math
 import xml.etree.ElementTree as ET

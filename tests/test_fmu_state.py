@@ -208,8 +208,8 @@ def test_supervisor_state_includes_the_mode(open_fmu, case):
 
 def test_state_keeps_a_pending_invalid_parameter(open_fmu):
     """A tunable parameter set to an invalid value and not yet checked (checked at the next doStep) stays pending
-    across a state round trip: the restored instance still refuses to step. Reference: the runtime (fmu_runtime/guarded_slave.py) checks tunable
-    changes at the next doStep."""
+    across a state round trip: the restored instance still refuses to step. Reference: the runtime
+    (fmu_runtime/guarded_slave.py) checks tunable changes at the next doStep."""
     fmu = open_fmu("PendubotPlant")
     fmu.initialize()
     assert fmu.do_step(0.0, STEP_S) == 0

@@ -122,7 +122,8 @@ def _outcome(failure, error, metrics):
         failure = Failure.DIVERGED   # the state had left the balance region before the FMU gave up
     ok = failure == Failure.NONE
     # a swing-up succeeds when it ends balanced (swung_up); any other run when it stays balanced throughout
-    out = {"status": "ok" if ok else "failed", "success": bool(ok and metrics.get("swung_up", metrics.get("balanced", True))),
+    success = ok and metrics.get("swung_up", metrics.get("balanced", True))
+    out = {"status": "ok" if ok else "failed", "success": bool(success),
            "error_kind": Failure(failure).value, "error": error}
     for name, value in metrics.items():
         out[f"metric.{name}"] = bool(value) if isinstance(value, bool) else float(value)
