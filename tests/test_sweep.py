@@ -72,11 +72,32 @@ seeds = ["noise.seed"]
     ('base = "@S/lqg.toml"\n[[report.plots]]\nkind = "vs-axis"\n', r"line 3: report.plots\[0\].kind = 'vs-axis' is not known"),
     ('base = []\n', r"line 1: base = \[\] lists no scenario"),
     ('base = "@S/lqg.toml"\n[experiment]\nstop_s = 1.005\n', r"line 3: experiment.stop_s = 1.005 is not a whole number"),
+    ('base = "@S/lqg.toml"\n[axes]\n"plant.m1" = [0.1, 0.1]\n', r"axis plant.m1: a value is listed twice"),
+    ('base = "@S/lqg.toml"\ncombine = "zip"\n[axes]\n"plant.m1" = [0.1, 0.1]\n"plant.m2" = [0.08, 0.08]\n',
+     r"combine = \"zip\": two runs have the same values on every axis"),
 ])
 def test_bad_sweep_files_are_refused_naming_file_and_key(tmp_path, text, message):
     path = write_sweep(tmp_path, text)
     with pytest.raises(sw.SweepError, match=message):
         sw.expand(sw.load_sweep(path))
+
+
+def test_zipped_axes_may_repeat_a_value_on_one_axis(tmp_path):
+    # a label axis over several runs (scenarios/sweeps/catch_region.toml): each run still differs from the others
+    text = ('base = "@S/lqg.toml"\ncombine = "zip"\n[axes]\n"plant.m1" = [0.1, 0.1, 0.12]\n'
+            '"plant.m2" = [0.07, 0.08, 0.08]\n')
+    specs = sw.expand(sw.load_sweep(write_sweep(tmp_path, text)))
+    pairs = [(s.overrides["plant.m1"], s.overrides["plant.m2"]) for s in specs]
+    assert pairs == [(0.1, 0.07), (0.1, 0.08), (0.12, 0.08)]
+
+
+def test_a_swing_up_run_succeeds_when_it_ends_balanced():
+    from pendubot.sweep.worker import Failure, _outcome
+    # a swing-up starts far from upright: `balanced` (within pi/4 throughout) is false, `swung_up` decides
+    assert _outcome(Failure.NONE, "", {"balanced": False, "swung_up": True})["success"] is True
+    assert _outcome(Failure.NONE, "", {"balanced": False, "swung_up": False})["success"] is False
+    assert _outcome(Failure.NONE, "", {"balanced": True})["success"] is True        # any other run: balanced
+    assert _outcome(Failure.FMU_ERROR, "x", {"swung_up": True})["success"] is False
 
 
 def test_a_design_that_cannot_be_computed_is_refused_before_anything_runs(tmp_path):
