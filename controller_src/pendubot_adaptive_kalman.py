@@ -19,7 +19,7 @@ import math
 
 from . import pendubot_dynamics as dyn
 from . import pendubot_kalman as kf
-from .pendubot_sums import dot
+from .pendubot_sums import bounded, dot
 
 MASS_STD = 0.25 / math.sqrt(3.0)   # default prior std of th1, th2: that of a ratio uniform within 1 -+ 0.25
 MASS_WALK = 1e-8                   # default random-walk variance of th1, th2 per step: the masses barely drift
@@ -100,13 +100,6 @@ def prediction(model, x, th1, th2, u, h):
     F = [[parts(a)[0] for a in row] + [xn[1], xn[2]] for row, xn in zip(Ad, x_next)]
     F += [[0.0] * 4 + [1.0, 0.0], [0.0] * 5 + [1.0]]
     return [xn[0] for xn in x_next], F
-
-
-def bounded(v, low, high, num=None):
-    """v kept within [low, high]; num=numpy for an array of runs. A NaN stays NaN (and the step is refused)."""
-    if num is None:
-        return low if v < low else high if v > high else v
-    return num.maximum(low, num.minimum(high, v))
 
 
 class AdaptiveKalmanFilter(kf.DiscreteKalmanFilter):

@@ -5,7 +5,7 @@ With wrap, the angle deviations are taken into [-pi, pi): for a plant that may h
 """
 import math
 
-from .pendubot_sums import dot
+from .pendubot_sums import bounded, dot
 
 # The paper's printed gain (Section III); control law u = -K x.
 PAPER_K = (-59.8531, -38.7811, -59.8290, -37.1507)
@@ -27,11 +27,16 @@ def deviation(q1, q2, qd1, qd2, q1_op=math.pi / 2, q2_op=0.0, wrap=False):
     return (q1 - q1_op, qd1, q2 - q2_op, qd2)
 
 
+# (name, unit, text) of the state a state-feedback component takes: the FMU adapters' inputs
+STATE_INPUTS = (("q1", "rad", "angle of link 1 from the horizontal (measured or estimated)"),
+                ("q2", "rad", "angle of link 2 relative to link 1"),
+                ("qd1", "rad/s", "angular velocity of link 1"),
+                ("qd2", "rad/s", "angular velocity of link 2 relative to link 1"))
+
+
 def saturate(value, limit, num=None):
-    """value clipped to [-limit, limit]; num=numpy clips an array of runs elementwise (the batch engine)."""
-    if num is None:
-        return max(-limit, min(limit, value))
-    return num.maximum(-limit, num.minimum(limit, value))
+    """value clipped to [-limit, limit], NaN kept; num=numpy clips an array of runs elementwise (the batch engine)."""
+    return bounded(value, -limit, limit, num)
 
 
 def lqr_torque(K, x_dev, tau_max, num=None):

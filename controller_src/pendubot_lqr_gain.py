@@ -5,10 +5,7 @@ from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the l
 from .runtime import nonfinite_inputs
 from . import pendubot_lqr as lqr
 
-INPUTS = (("q1", "rad", "angle of link 1 from the horizontal (measured or estimated)"),
-          ("q2", "rad", "angle of link 2 relative to link 1"),
-          ("qd1", "rad/s", "angular velocity of link 1"),
-          ("qd2", "rad/s", "angular velocity of link 2"))
+INPUTS = lqr.STATE_INPUTS
 GAIN_UNITS = ("N.m/rad", "N.m.s/rad", "N.m/rad", "N.m.s/rad")
 
 
@@ -40,8 +37,6 @@ class LqrGain(Fmi2Slave):
 
     def _torque(self):
         x = lqr.deviation(self.q1, self.q2, self.qd1, self.qd2, self.q1_op, self.q2_op, int(self.wrap_angles) == 1)
-        if math.isnan(lqr.dot(self._gains(), x)):
-            return math.nan  # a NaN input must not come out as a finite torque (saturate maps NaN to +tau_max)
         return lqr.lqr_torque(self._gains(), x, self.tau_max)
 
     def parameter_problems(self):

@@ -1,5 +1,5 @@
-"""Sums the controller-side plain modules share (pendubot_kalman, pendubot_lqr, pendubot_modes): the dot product
-and a Cholesky test. Standard library only (bundled in the FMUs whose modules use them)."""
+"""Sums the controller-side plain modules share (pendubot_kalman, pendubot_lqr, pendubot_modes,
+pendubot_adaptive_kalman): the dot product, a Cholesky test and a bound that keeps NaN. Standard library only (bundled in the FMUs whose modules use them)."""
 import math
 
 
@@ -26,3 +26,11 @@ def is_positive_definite(a):
             else:
                 low[i][j] = s / low[j][j]
     return True
+
+
+def bounded(v, low, high, num=None):
+    """v kept within [low, high]; num=numpy for an array of runs. A NaN stays NaN: a bad value must not come out as
+    a bound (a full torque, an edge of a range)."""
+    if num is None:
+        return low if v < low else high if v > high else v
+    return num.maximum(low, num.minimum(high, v))

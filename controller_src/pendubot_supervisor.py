@@ -6,11 +6,9 @@ import math
 from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
 from .runtime import nonfinite_inputs
 from . import pendubot_modes as modes
+from .pendubot_lqr import STATE_INPUTS
 
-STATE = (("q1", "rad", "angle of link 1 from the horizontal (measured or estimated)"),
-         ("q2", "rad", "angle of link 2 relative to link 1"),
-         ("qd1", "rad/s", "angular velocity of link 1"),
-         ("qd2", "rad/s", "angular velocity of link 2 relative to link 1"))
+STATE = STATE_INPUTS
 TORQUES = (("tau_swing_up", "torque of the swing-up controller"), ("tau_balance", "torque of the balancing controller"))
 STATE_NAMES = tuple(n for n, _, _ in STATE)
 INPUT_NAMES = STATE_NAMES + tuple(n for n, _ in TORQUES)

@@ -23,7 +23,7 @@ along the orbit of that energy; a balancing controller catches it there (pendubo
 import math
 
 from . import pendubot_dynamics as dyn
-from .pendubot_lqr import wrapped
+from .pendubot_lqr import saturate, wrapped
 
 GAIN_NAMES = ("kpos", "ke", "k", "kv", "v_max")
 DEFAULT_GAINS = (0.3, 1000.0, 2.0, 20.0, 30.0)   # from a search over 144 gain sets (docs/design.md, "Swing-up")
@@ -55,13 +55,6 @@ def linearizing_torque(p, s, v, trig=math):
     return (v - free) * (m11 * m22 - m12 * m12) / m22           # qdd1 = free + tau m22 / det M
 
 
-def clipped(value, limit, num=None):
-    """value within [-limit, limit]; NaN stays NaN (a bad input must not come out as a full torque)."""
-    if num is None:
-        return value if math.isnan(value) else max(-limit, min(limit, value))
-    return num.maximum(-limit, num.minimum(limit, value))   # numpy's keep NaN
-
-
 def swing_up_torque(p, s, gains, tau_max, num=None):
     """The law of the module docstring. gains: (kpos, ke, k, kv, v_max); num=numpy for arrays of runs."""
     kpos, ke, k, kv, v_max = gains
@@ -69,5 +62,5 @@ def swing_up_torque(p, s, gains, tau_max, num=None):
     energy, rate = link2_energy(p, s, trig)
     q1, _, qd1, _ = s
     rate_ref = -k * (kpos * wrapped(q1 - math.pi / 2) - ke * (upright_link2_energy(p) - energy) * rate)
-    v = clipped(kv * (rate_ref - qd1), v_max, num)
-    return clipped(linearizing_torque(p, s, v, trig), tau_max, num)
+    v = saturate(kv * (rate_ref - qd1), v_max, num)
+    return saturate(linearizing_torque(p, s, v, trig), tau_max, num)

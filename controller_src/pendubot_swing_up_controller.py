@@ -6,11 +6,9 @@ from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the l
 from .runtime import nonfinite_inputs
 from . import pendubot_dynamics as dyn
 from . import pendubot_swing_up as su
+from .pendubot_lqr import STATE_INPUTS
 
-INPUTS = (("q1", "rad", "angle of link 1 from the horizontal (measured or estimated)"),
-          ("q2", "rad", "angle of link 2 relative to link 1"),
-          ("qd1", "rad/s", "angular velocity of link 1"),
-          ("qd2", "rad/s", "angular velocity of link 2 relative to link 1"))
+INPUTS = STATE_INPUTS
 GAINS = tuple(zip(su.GAIN_NAMES, su.DEFAULT_GAINS, (None, None, None, "1/s", "rad/s2"), (
     "weight of link 1's angle from upright in the Lyapunov function",
     "weight of link 2's energy error in the Lyapunov function",

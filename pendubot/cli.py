@@ -105,11 +105,12 @@ def cmd_animate(args):
               file=sys.stderr)
         return 2
     supervisor = args.supervisor if f"{args.supervisor}.mode" in series else None
-    if not (args.speed > 0 and args.fps > 0):
-        print(f"pendubot animate: --speed {args.speed} and --fps {args.fps} must be positive", file=sys.stderr)
+    try:
+        out = animate(series, args.output or csv_path.with_name("animation.gif"), args.plant, supervisor,
+                      args.speed, args.fps)
+    except ValueError as exc:   # a speed or frame rate that is not positive
+        print(f"pendubot animate: {exc}", file=sys.stderr)
         return 2
-    out = animate(series, args.output or csv_path.with_name("animation.gif"), args.plant, supervisor,
-                  args.speed, args.fps)
     print(f"wrote {out}")
     return 0
 
