@@ -24,6 +24,7 @@ from pathlib import Path
 
 from pendubot import ROOT
 from pendubot.build.archive import serialize_description, set_content_guid, write_reproducible_zip
+from pendubot.errors import PendubotError
 
 NATIVE_DIR = ROOT / "native"
 PREBUILT_PROXY = NATIVE_DIR / "linux64" / "pendubot_fmi2_proxy.so"
@@ -34,7 +35,7 @@ OVERRIDE_VARIABLE = "PENDUBOT_LIBPYTHON"      # optional: path or soname of the 
 LIBPYTHON_CANDIDATES = tuple(f"libpython3.{minor}.so.1.0" for minor in range(13, 7, -1))  # as in proxy_python.c
 
 
-class ProxyError(RuntimeError):
+class ProxyError(PendubotError, RuntimeError):
     """The FMU or the proxy binary is not what install_proxy expects; the message says what to change."""
 
 

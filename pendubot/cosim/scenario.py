@@ -18,11 +18,12 @@ from pathlib import Path
 
 from pendubot.cosim import schema
 from pendubot.cosim.toml_file import TomlFile
+from pendubot.errors import PendubotError
 
 CONNECTION = re.compile(r"^\s*([A-Za-z_][\w]*)\.([\w.\[\]]+)\s*->\s*([A-Za-z_][\w]*)\.([\w.\[\]]+)\s*$")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(PendubotError, ValueError):
     """A mistake in a scenario file; the message names the file, the key (and its line) and what to change."""
 
 

@@ -17,10 +17,12 @@ fixed_step_algorithm and slave_simulator):
 """
 import numpy as np
 
+from pendubot.errors import PendubotError
+
 NS_PER_S = 1_000_000_000
 
 
-class LibcosimError(RuntimeError):
+class LibcosimError(PendubotError, RuntimeError):
     """libcosim refused the file or failed during the run; the message carries libcosim's last error."""
 
 

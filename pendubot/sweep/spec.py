@@ -9,6 +9,7 @@ from pendubot.cosim import schema
 from pendubot.cosim.scenario import ScenarioError, load_scenario, whole_steps
 from pendubot.cosim.schema import is_kind
 from pendubot.cosim.toml_file import TomlFile, key_name
+from pendubot.errors import PendubotError
 
 DESIGN_TARGETS = set(schema.DESIGN) - {"lqr_component", "kalman_component", "plant"}
 NEEDS_LQR = {"lqr_Q", "lqr_R", "lqr_method"}
@@ -16,7 +17,7 @@ NEEDS_KALMAN = {"Qn", "Rn"}
 DEFAULT_TIMEOUT_S = 120.0
 
 
-class SweepError(ValueError):
+class SweepError(PendubotError, ValueError):
     """A mistake in a sweep file or its use; the message names the file, the key and what to change."""
 
 
