@@ -86,12 +86,17 @@ def scenario_figures(result, out):
 
 
 def paper_figures(without_filter, with_filter, out):
-    """The paper's Figures 4 (states without filter), 6 (with filter), 7, 8 (measured vs estimated q1, q2),
+    """The paper's Figures 4 (states without filter), 5 (the block diagram of the loop with the filter, drawn from
+    its scenario's wiring: pendubot.run.diagram), 6 (with filter), 7, 8 (measured vs estimated q1, q2),
     9 (control with and without the filter)."""
+    from pendubot.run.diagram import block_diagram
     out = Path(out)
     return [
         states_figure(without_filter, out / "fig4_states_without_filter.png",
                       "Fig. 4: states, LQR fed by noisy measurements (no filter)"),
+        block_diagram(with_filter.scenario, out / "fig5_block_diagram.png",
+                      f"Fig. 5: block diagram of the LQG loop ({with_filter.scenario.path.name}), as the master "
+                      "runs it"),
         states_figure(with_filter, out / "fig6_states_with_filter.png", "Fig. 6: states, LQG (Kalman filter + LQR)"),
         estimate_figure(with_filter, "q1", out / "fig7_q1_measured_vs_estimated.png",
                         "Fig. 7: link 1 angle, measured vs Kalman estimate"),
