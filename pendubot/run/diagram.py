@@ -206,8 +206,9 @@ def draw(layout, path, title=None):
     import matplotlib.pyplot as plt
     from matplotlib.patches import FancyBboxPatch
     xmin, xmax, ymin, ymax = layout.extent
-    xmin, xmax = xmin - 0.4, xmax + 0.4
-    width = max(7.0, (xmax - xmin) * INCH)
+    spare = max(0.4, (7.0 / INCH - (xmax - xmin)) / 2)   # at least 7 inches wide, the boxes in the middle
+    xmin, xmax = xmin - spare, xmax + spare
+    width = (xmax - xmin) * INCH
     chars = int(width * 11)
     mode = ("sampled-data: at each communication point the outputs are read left to right, each input set from "
             "an output already read; then every FMU steps" if layout.mode == "sampled-data" else
@@ -220,7 +221,8 @@ def draw(layout, path, title=None):
     header, legend = 1.2, 0.45 + 0.2 * len(notes)
     ymax_fig, ymin_fig = ymax + header, ymin - legend
     height = (ymax_fig - ymin_fig) * INCH
-    fig, ax = plt.subplots(figsize=(width, height))
+    fig = plt.figure(figsize=(width, height))
+    ax = fig.add_axes((0, 0, 1, 1))   # the whole figure: data units are INCH inches wide and high
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin_fig, ymax_fig)
     ax.set_aspect("equal")
