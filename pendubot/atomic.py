@@ -1,7 +1,12 @@
-"""Atomic file replacement: write beside the target, then rename, so a crash mid-write leaves the old file."""
+"""Files written so that a crash or a full disk never leaves a half-written result: write beside the target, then
+rename. Also the checks made before a run writes anything, and strict JSON."""
+import json
+import math
 import os
 from contextlib import contextmanager
 from pathlib import Path
+
+from pendubot.errors import PendubotError, environment_fault
 
 
 @contextmanager
@@ -13,3 +18,39 @@ def replacing(path):
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def strict(obj):
+    """obj with every non-finite float replaced by None, so json.dumps writes null (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict(v) for v in obj]
+    return obj
+
+
+def write_json(path, obj):
+    """obj as strict JSON (NaN and infinities as null), indented, keys sorted, written atomically."""
+    text = json.dumps(strict(obj), indent=2, sort_keys=True, allow_nan=False) + "\n"
+    with replacing(path) as tmp:
+        tmp.write_text(text)
+
+
+def writable_folder(path, what="the output folder"):
+    """Create folder path (and its parents) if needed and check that files can be written in it; a file in the
+    way, a missing permission or a read-only disk raises a PendubotError naming `what` and the fix. Returns it."""
+    path = Path(path)
+    for parent in [path, *path.parents]:
+        if parent.exists() and not parent.is_dir():
+            raise PendubotError(f"{what} {path}: {parent} is a file, not a folder; remove it or choose another "
+                                f"folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".pendubot-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise environment_fault(exc, f"{what} {path} cannot be written") from None
+    return path

@@ -45,7 +45,9 @@ def judge(status, metrics):
 def describe(outcome, metrics, error=""):
     """The outcome in words, e.g. "fell at t = 1.23 s", "failed: <why>"."""
     if outcome in (Outcome.FAILED, Outcome.INTERRUPTED):
-        return f"{outcome.value}: {error}" if error else outcome.value
+        fell = metrics.get("fell_at_s")
+        before = f"fell at t = {fell:.6g} s, then " if fell is not None and math.isfinite(fell) else ""
+        return before + (f"{outcome.value}: {error}" if error else outcome.value)
     at = metrics.get("fell_at_s" if outcome == Outcome.FELL else "time_to_balance")
     if outcome in (Outcome.FELL, Outcome.SWUNG_UP) and at is not None and math.isfinite(at):
         return f"{outcome.value} at t = {at:.6g} s"

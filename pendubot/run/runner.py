@@ -3,9 +3,10 @@
     result = run_scenario("scenarios/lqg.toml", out_dir="results/lqg", plot=True)
     result.metrics["total_variation_u"], result.status, result.signals["plant.q1"]
 """
-import json
+import os
 import signal
 import sys
+import tempfile
 import threading
 import time as _time
 from dataclasses import dataclass, field, replace
@@ -14,14 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot.atomic import replacing
+from pendubot.atomic import replacing, writable_folder, write_json
 from pendubot.cosim.events import TimedEvents
 from pendubot.cosim.master import Master, SimulationError
 from pendubot.cosim.scenario import Scenario, load_scenario
 from pendubot.design.block import designed_values
+from pendubot.errors import EnvironmentFault, PendubotError, environment_fault
 from pendubot.provenance import provenance
 from pendubot.run.metrics import compute_metrics, metric_variables
-
+from pendubot.run.outcome import Outcome, describe, judge
 
 
 class Failure(str, Enum):
@@ -50,6 +52,8 @@ class RunResult:
     failure: Failure = Failure.NONE
     wall_s: float = 0.0
     files: list = field(default_factory=list)
+    outcome: Outcome = Outcome.RAN
+    outcome_text: str = ""   # e.g. "fell at t = 1.23 s", "failed: <why>"
 
 
 class Recorder:
@@ -170,10 +174,63 @@ def _csv_rows(f, names, data):
         f.write(",".join(repr(float(v)) for v in row) + "\n")
 
 
-def write_json(path, obj):
-    text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
-    with replacing(path) as tmp:
-        tmp.write_text(text)
+MEMORY_SHARE = 0.5   # a run's recorder may take at most this share of the memory available when it starts
+
+
+def available_memory_bytes():
+    """MemAvailable of /proc/meminfo (Linux), else the free physical pages; None when neither is known."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_record_fits(scenario, variables):
+    """Refuse, before anything runs, a run whose record would not fit in memory (its steps times its recorded
+    variables, 8 bytes each), naming the numbers and what to change."""
+    points = scenario.steps + 1
+    need = points * (variables + 1) * 8
+    available = available_memory_bytes()
+    if available is not None and need > MEMORY_SHARE * available:
+        raise PendubotError(
+            f"{scenario.path.name}: {scenario.steps:,} steps of {scenario.step_s:g} s with {variables} recorded "
+            f"variables need {need / 2**20:,.0f} MB for the record, more than half of the {available / 2**20:,.0f} "
+            f"MB available; raise experiment.step_s, lower experiment.stop_s (--set experiment.stop_s=...) or "
+            f"record fewer variables ([record])")
+
+
+def write_result(out, result, scenario):
+    """timeseries.csv and metrics.json of result into folder out (atomically); returns the files."""
+    write_csv(out / "timeseries.csv", result.time, result.signals)
+    write_json(out / "metrics.json", {"scenario": str(scenario.path), "title": scenario.title, "mode": scenario.mode,
+                                      "status": result.status, "error": result.error,
+                                      "outcome": result.outcome.value, "outcome_text": result.outcome_text,
+                                      "steps_recorded": len(result.time), "wall_s": result.wall_s,
+                                      "metrics": result.metrics, "provenance": provenance()})
+    return [out / "timeseries.csv", out / "metrics.json"]
+
+
+def keep_result(out, result, scenario):
+    """Write result into out; when that fails (a full disk, a lost permission), write it into a new folder of the
+    temporary directory instead and raise an EnvironmentFault that names both. Returns the files written."""
+    try:
+        return write_result(out, result, scenario)
+    except OSError as exc:
+        failed = environment_fault(exc, f"writing the results to {out} failed")
+        try:
+            kept = Path(tempfile.mkdtemp(prefix=f"pendubot-kept-{scenario.path.stem}-"))
+            write_result(kept, result, scenario)
+        except OSError:
+            raise EnvironmentFault(f"{failed}; they could not be kept elsewhere either (the run's outcome: "
+                                   f"{result.outcome_text})") from None
+        raise EnvironmentFault(f"{failed}; the results are kept in {kept} instead") from None
 
 
 def with_metric_record(scenario):
@@ -200,7 +257,9 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
         own.append(Deadline(deadline_s, started))
     interrupt = Interrupt()
     own.append(interrupt)
+    out = None if out_dir is None else writable_folder(out_dir)
     master = Master(scenario, observers=own + list(observers), warn=warn)
+    check_record_fits(scenario, len(master.record))
     if scenario.events:
         master.manipulators.append(TimedEvents(scenario, master.instances))
     status, error, failure = "ok", "", Failure.NONE
@@ -223,15 +282,12 @@ def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=Fa
         result = RunResult(scenario, time, signals, status=status, error=error, failure=failure, wall_s=wall)
         if len(time):
             result.metrics = compute_metrics(scenario, time, signals)
-        if out_dir is not None:
-            out = Path(out_dir)
-            out.mkdir(parents=True, exist_ok=True)
-            write_csv(out / "timeseries.csv", time, signals)
-            write_json(out / "metrics.json", {"scenario": str(scenario.path), "title": scenario.title,
-                                              "mode": scenario.mode, "status": status, "error": error,
-                                              "steps_recorded": len(time), "wall_s": wall,
-                                              "metrics": result.metrics, "provenance": provenance()})
-            result.files = [out / "timeseries.csv", out / "metrics.json"]
+        if status != "ok":   # balanced and swung_up judge a whole run: a run that stopped early did neither
+            result.metrics.update({key: False for key in ("balanced", "swung_up") if key in result.metrics})
+        result.outcome = judge(status, result.metrics)
+        result.outcome_text = describe(result.outcome, result.metrics, error)
+        if out is not None:
+            result.files = keep_result(out, result, scenario)
     late = interrupt.requests and status != "interrupted"   # Ctrl-C once no point was left: the run ended alone
     if plot and out_dir is not None and len(time) and not late:
         from pendubot.run import plots
