@@ -1,8 +1,9 @@
 """Tests of pendubot/design/lqg.py: which design formulas reproduce the paper's K and L, Riccati residuals, ZOH, DARE.
 
 Reference values:
-- "paper" = /work/shared/paper/000_921374d8a9f63e28.txt, Section III: K = [-59.8531, -38.7811, -59.8290, -37.1507],
-  L (4x2); Qn = 1e-14 I and Rn = diag(0.001, 0.001) as printed; Ts = 0.01 s. Transcribed independently below.
+- "paper" = Nguyen et al., "Application of LQG Control for Pendubot System" (README.md), Section III: K =
+  [-59.8531, -38.7811, -59.8290, -37.1507], L (4x2); Qn = 1e-14 I and Rn = diag(0.001, 0.001) as printed;
+  Ts = 0.01 s. Transcribed independently below; docs/design.md, "The paper's numbers", says what reproduces them.
 - docs/design.md: the slow closed-loop mode of the paper's K is about -0.4 1/s.
 - Riccati equations: textbook continuous ARE A'P + PA - PBR^-1B'P + Q = 0 (paper eq. (10)) and the discrete filter
   DARE P = A P A' - A P C'(C P C' + Rn)^-1 C P A' + Qn, evaluated here with numpy.

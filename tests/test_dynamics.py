@@ -1,9 +1,10 @@
 """Tests of plant_src/pendubot_dynamics.py against the paper's printed matrices and independent numerics.
 
 Reference values:
-- "paper" = /work/shared/paper/000_921374d8a9f63e28.txt, Section II.B ("Analysis of System Controllability" and
-  "Analysis of System Observability"): A, B, controllability matrix (5), observability matrix O. The matrices are
-  transcribed here independently (PAPER_* below) and checked against the copies in pendubot/design/lqg.py.
+- "paper" = Nguyen et al., "Application of LQG Control for Pendubot System" (README.md), Section II.B ("Analysis
+  of System Controllability" and "Analysis of System Observability"): A, B, controllability matrix (5),
+  observability matrix O. The matrices are transcribed here independently (PAPER_* below) and checked against the
+  copies in pendubot/design/lqg.py; docs/design.md, "The paper's numbers", lists them with the paper's errata.
 - "finite differences" / "solve_ivp" / "kinematics" = independent numpy/scipy computations written in this file.
 """
 import math
