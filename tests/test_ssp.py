@@ -12,6 +12,7 @@ exports (pendubot/interop/libcosim.py).
 """
 import copy
 import functools
+import json
 import zipfile
 from dataclasses import replace
 from pathlib import Path
@@ -196,7 +197,7 @@ def test_round_trip_gives_bit_identical_runs_in_both_modes(exported, name, tmp_p
         assert list(a.signals) == list(b.signals)
         for signal in a.signals:
             assert np.array_equal(a.signals[signal], b.signals[signal]), f"{mode}: {signal} differs"
-        assert a.metrics == b.metrics
+        assert json.dumps(a.metrics, sort_keys=True) == json.dumps(b.metrics, sort_keys=True)   # NaN too
 
 
 def test_import_refuses_what_the_runner_cannot_express(exported, tmp_path):

@@ -28,7 +28,7 @@ from pendubot.cosim.scenario import Scenario, load_scenario
 from pendubot.cosim.toml_file import key_name
 from pendubot.cosim.values import value_problem
 from pendubot.interop.ssp_format import (CONNECTOR_KINDS, CONNECTOR_TYPES, FMU_TYPE, NSMAP, OSP_ANNOTATION,
-                                         PARAMETER_SET_TYPE, PB_ANNOTATION,
+                                         PARAMETER_SET_NAME, PARAMETER_SET_TYPE, PB_ANNOTATION,
                                          PB_NS, SETTABLE, SSD_NAME, qname,
                                          validate_ssp)
 
@@ -203,7 +203,7 @@ def _write_binding(element, comp_name, values, variables):
     bindings = etree.SubElement(element, qname("ssd", "ParameterBindings"))
     binding = etree.SubElement(bindings, qname("ssd", "ParameterBinding"), type=PARAMETER_SET_TYPE)
     pvalues = etree.SubElement(binding, qname("ssd", "ParameterValues"))
-    pset = etree.SubElement(pvalues, qname("ssv", "ParameterSet"), version="1.0", name=f"{comp_name}_values")
+    pset = etree.SubElement(pvalues, qname("ssv", "ParameterSet"), version="1.0", name=PARAMETER_SET_NAME)
     params = etree.SubElement(pset, qname("ssv", "Parameters"))
     for var_name, value in values.items():
         var = variables[var_name]

@@ -6,8 +6,6 @@ that schema admits the content of ssd:ParameterValues as lax xs:any (XML Schema 
 inline ssv:ParameterSet would go unchecked; validate_ssp also validates each of them against
 SystemStructureParameterValues.xsd.
 """
-import zipfile
-
 from lxml import etree
 
 from pendubot.cosim.scenario import ScenarioError
@@ -23,6 +21,7 @@ PB_ANNOTATION = "org.pendubot.scenario"
 SSD_NAME = "SystemStructure.ssd"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
+PARAMETER_SET_NAME = "values"   # every component's inline set: a tool that applies one named set applies them all
 SETTABLE = ("parameter", "input")         # what libcosim's SSP loader applies (it warns about and skips the rest)
 CONNECTOR_KINDS = ("input", "output", "parameter", "calculatedParameter")
 CONNECTOR_TYPES = ("Real", "Integer", "Boolean", "String")   # libcosim aborts on Enumeration connectors
@@ -32,24 +31,32 @@ def qname(prefix, tag):
     return f"{{{NSMAP.get(prefix, PB_NS if prefix == 'pb' else prefix)}}}{tag}"
 
 
-def validate_ssp(ssp_file):
-    """Validate an .ssp archive: SystemStructure.ssd against the SSP 1.0 schema (fmpy.ssp.ssd.read_ssd, which
-    raises on the first invalid document), and every inline ssv:ParameterSet against
-    SystemStructureParameterValues.xsd (read_ssd does not: the SSD schema admits them as lax xs:any). Also checks
-    what libcosim needs beyond the schema: the OSP FixedStepAlgorithm annotation and a type on every connector.
-    Raises ScenarioError; returns fmpy's SystemStructureDescription."""
-    from fmpy.ssp.ssd import read_ssd, validate_tree
+def validate_ssp(ssp_file, limits=None):
+    """Validate an .ssp archive; return the root element of its SystemStructure.ssd, parsed from the very bytes
+    that were validated. The archive's paths, links and sizes are checked first (ssp_archive.SspArchive)."""
+    from pendubot.interop.ssp_archive import SspArchive
+    with SspArchive(ssp_file, limits) as archive:
+        return validate_ssd(archive, archive.read(archive.resolve(SSD_NAME, "the system structure")))
+
+
+def validate_ssd(archive, ssd_bytes):
+    """The root element of ssd_bytes (SystemStructure.ssd of `archive`, an SspArchive) after: the SSP 1.0 schema
+    (SystemStructureDescription.xsd, as fmpy's read_ssd checks it), every inline ssv:ParameterSet against
+    SystemStructureParameterValues.xsd (the SSD schema admits them as lax xs:any), and what libcosim needs beyond
+    the schema: the OSP FixedStepAlgorithm annotation and a type on every connector. The XML parser reads the
+    bytes, so the encoding the document declares (or its byte order mark) is honoured. Raises ScenarioError."""
+    ssp_file = archive.path
+    root = parse_xml(ssd_bytes, f"{ssp_file}: {SSD_NAME}")
     try:
-        ssd = read_ssd(str(ssp_file), validate=True)
+        validate_tree(root, "SystemStructureDescription.xsd")
     except Exception as exc:
-        raise ScenarioError(f"{ssp_file}: not a valid SSP 1.0 archive: {exc}") from None
-    root = read_ssd_tree(ssp_file)
-    for i, pset in enumerate(root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", NSMAP)):
+        raise ScenarioError(f"{ssp_file}: not a valid SSP 1.0 archive: {_one_line(exc)}") from None
+    for pset in root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", NSMAP):
         try:
             validate_tree(etree.fromstring(etree.tostring(pset)), "SystemStructureParameterValues.xsd")
         except Exception as exc:
             raise ScenarioError(f"{ssp_file}: inline parameter set {pset.get('name')!r} is not a valid "
-                                f"ssv:ParameterSet: {exc}") from None
+                                f"ssv:ParameterSet: {_one_line(exc)}") from None
     for connector in root.iterfind(".//ssd:Connector", NSMAP):
         if not any(connector.find(f"ssc:{t}", NSMAP) is not None for t in CONNECTOR_TYPES + ("Enumeration",)):
             raise ScenarioError(f"{ssp_file}: connector {connector.get('name')!r} has no type element "
@@ -57,12 +64,32 @@ def validate_ssp(ssp_file):
     if osp_step(root) is None:
         raise ScenarioError(f"{ssp_file}: no OSP FixedStepAlgorithm annotation (ssd:DefaultExperiment/"
                             "ssd:Annotations/ssc:Annotation type=\"com.opensimulationplatform\"); libcosim needs it")
-    return ssd
+    return root
+
+
+def parse_xml(data, where):
+    """The root element of an XML document given as bytes (its declared encoding or BOM honoured; no entities
+    resolved, no network), or ScenarioError."""
+    parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False)
+    try:
+        return etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as exc:
+        raise ScenarioError(f"{where}: not well-formed XML: {exc}") from None
+
+
+def validate_tree(root, schema_file):
+    """fmpy's validate_tree (the SSP 1.0 schemas fmpy ships); raises with the schema's messages."""
+    from fmpy.ssp.ssd import validate_tree as fmpy_validate_tree
+    fmpy_validate_tree(root, schema_file)
+
+
+def _one_line(exc):
+    return " ".join(str(exc).split())
 
 
 def read_ssd_tree(ssp_file):
-    with zipfile.ZipFile(ssp_file) as zf:
-        return etree.fromstring(zf.read(SSD_NAME))
+    """The root element of the archive's SystemStructure.ssd (validated: validate_ssp)."""
+    return validate_ssp(ssp_file)
 
 
 def osp_step(root):
