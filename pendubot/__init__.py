@@ -5,8 +5,16 @@ __version__ = "0.1.0"
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 ROOT = PACKAGE_DIR.parent  # the checkout: the FMUs' sources (plant_src/, controller_src/, native/) are there
+CHECKOUT = (ROOT / "pyproject.toml").is_file()   # else an installed package (`pip install .`), in site-packages
 # The FMUs and the shipped scenarios: the checkout's top-level folders, or the copies an installed package
 # carries (pyproject.toml maps fmus/ and scenarios/ to pendubot/data/), so `pip install .` works from any folder.
-DATA_ROOT = ROOT if (ROOT / "pyproject.toml").is_file() else PACKAGE_DIR / "data"
+DATA_ROOT = ROOT if CHECKOUT else PACKAGE_DIR / "data"
 FMU_DIR = DATA_ROOT / "fmus"
 SCENARIO_DIR = DATA_ROOT / "scenarios"
+# The FMUs' sources (plant_src/, controller_src/, fmu_runtime/, native/): the checkout's top-level folders, or the
+# copies an installed package carries as pendubot/src/ (the wheel's only top-level package is pendubot), imported
+# there as pendubot.src.plant_src ... (SOURCE_PACKAGE + "plant_src"); pendubot.sources hands out their modules.
+SOURCE_ROOT = ROOT if CHECKOUT else PACKAGE_DIR / "src"
+SOURCE_PACKAGE = "" if CHECKOUT else "pendubot.src."
+# Where `pendubot build` writes by default: the checkout's fmus/ and cross-check/, else the current folder's.
+BUILD_ROOT = ROOT if CHECKOUT else Path(".")

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot import DATA_ROOT, FMU_DIR, ROOT, SCENARIO_DIR, __version__
+from pendubot import BUILD_ROOT, DATA_ROOT, SCENARIO_DIR, SOURCE_ROOT, __version__
 
 
 def cmd_build(args):
@@ -23,7 +23,7 @@ def cmd_design(args):
     print("K (continuous LQR, Q = diag(0.01, 0.1, 0.01, 1), R = 1) =", K.ravel())
     print("L (continuous Kalman, Qn = 1e-14 I, Rn = diag(0.001, 0.01)) =\n", L)
     if args.write_defaults:
-        print("wrote", design.write_kalman_defaults(ROOT))
+        print("wrote", design.write_kalman_defaults(SOURCE_ROOT))
 
 
 PAPER_RUNS = (("lqr_nominal", "LQR, no noise"), ("lqr_noisy", "LQR, noisy states (no filter)"),
@@ -117,6 +117,8 @@ def cmd_animate(args):
 
 def cmd_list(args):
     import tomllib
+    from pendubot.shipped import LIST_HEADER
+    print(LIST_HEADER)
     for path in sorted(SCENARIO_DIR.glob("*.toml")) + sorted(SCENARIO_DIR.glob("sweeps/*.toml")):
         data = tomllib.loads(path.read_text())
         print(f"{path.relative_to(DATA_ROOT)}: {data.get('title', '')}")
@@ -129,8 +131,8 @@ def main(argv=None, observers=()):
     parser.add_argument("--version", action="version", version=f"pendubot {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("build", help="rebuild fmus/*.fmu from plant_src/ and controller_src/")
-    p.add_argument("--out", default=str(FMU_DIR), help="destination folder (default: fmus/)")
-    p.add_argument("--cross-check", default=str(ROOT / "cross-check"),
+    p.add_argument("--out", default=str(BUILD_ROOT / "fmus"), help="destination folder (default: fmus/)")
+    p.add_argument("--cross-check", default=str(BUILD_ROOT / "cross-check"),
                    help="folder for the FMI Cross-Check artifacts (default: cross-check/, not committed)")
     p.set_defaults(func=cmd_build)
     p = sub.add_parser("design", help="print the design that reproduces the paper's K and L")

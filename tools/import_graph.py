@@ -12,6 +12,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("pendubot", "fmu_runtime", "plant_src", "controller_src")
+INSTALLED_SOURCES = "pendubot.src."   # an installed package's copy of the FMU sources: pendubot.src.plant_src = plant_src
 
 
 def modules(root=ROOT):
@@ -40,6 +41,8 @@ def imports(name, path, known):
         else:
             continue
         for target in targets:
+            if target.startswith(INSTALLED_SOURCES):
+                target = target[len(INSTALLED_SOURCES):]
             while target and target not in known:   # "pendubot.sweep.spec.load_sweep" -> "pendubot.sweep.spec"
                 target = target.rpartition(".")[0]
             if target and target != name:

@@ -13,13 +13,13 @@ from importlib import import_module
 
 import numpy as np
 
-from controller_src import pendubot_adaptive_kalman as akf
-from controller_src import pendubot_ekf as ekf
-from controller_src import pendubot_kalman as kf
-from controller_src import pendubot_lqr as lqr
+from pendubot.sources import pendubot_adaptive_kalman as akf
+from pendubot.sources import pendubot_ekf as ekf
+from pendubot.sources import pendubot_kalman as kf
+from pendubot.sources import pendubot_lqr as lqr
 from pendubot.batch.normals import standard_normals
 from pendubot.build.bundle import SOURCES
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import pendubot_dynamics as dyn
 
 
 def uniform(values):

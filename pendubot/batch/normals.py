@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from controller_src.pendubot_noise import GaussianNoise
+from pendubot.sources.pendubot_noise import GaussianNoise
 
 TWOPI = 2.0 * math.pi   # random.TWOPI
 

@@ -1,23 +1,27 @@
 """What each FMU bundles: its adapter, its plain modules and the runtime, as one package named after the model and
 a hash of those files (resources/<model>_<hash8>/). Standard library only, and no pythonfmu: the batch engine reads
-these names in processes that run FMUs (where `import pythonfmu` could find a copy inside an FMU)."""
+these names in processes that run FMUs (where `import pythonfmu` could find a copy inside an FMU).
+
+The files are read from SOURCE_ROOT: the checkout, or the copies an installed package carries (pendubot/src/), which
+are the same bytes, so an installed `pendubot build` gives the same FMUs."""
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from pendubot import ROOT
+from pendubot import SOURCE_PACKAGE, SOURCE_ROOT
 
 
 @dataclass(frozen=True)
 class FmuSource:
     model: str        # model identifier and class name
-    script: str       # path relative to ROOT
-    modules: tuple    # plain modules bundled beside the script, relative to ROOT
+    script: str       # path relative to SOURCE_ROOT
+    modules: tuple    # plain modules bundled beside the script, relative to SOURCE_ROOT
 
     @property
     def adapter_module(self):
-        """The adapter's import name in the checkout, e.g. plant_src.pendubot_plant."""
-        return Path(self.script).with_suffix("").as_posix().replace("/", ".")
+        """The adapter's import name: plant_src.pendubot_plant in the checkout, pendubot.src.plant_src.pendubot_plant
+        installed."""
+        return SOURCE_PACKAGE + Path(self.script).with_suffix("").as_posix().replace("/", ".")
 
 
 FMU_SOURCES = (
@@ -48,11 +52,12 @@ RUNTIME_SOURCE = "fmu_runtime/guarded_slave.py"   # bundled as runtime.py in eac
 
 def package_files(source):
     """{file name: bytes} of the package an FMU bundles: its source package's __init__.py, the adapter, its plain
-    modules and the runtime, all as they are in the checkout."""
-    folder = (ROOT / source.script).parent
-    files = {"__init__.py": (folder / "__init__.py").read_bytes(), "runtime.py": (ROOT / RUNTIME_SOURCE).read_bytes()}
+    modules and the runtime, all as they are in the checkout (or an installed package's copy of it)."""
+    folder = (SOURCE_ROOT / source.script).parent
+    files = {"__init__.py": (folder / "__init__.py").read_bytes(),
+             "runtime.py": (SOURCE_ROOT / RUNTIME_SOURCE).read_bytes()}
     for path in (source.script, *source.modules):
-        files[Path(path).name] = (ROOT / path).read_bytes()
+        files[Path(path).name] = (SOURCE_ROOT / path).read_bytes()
     return files
 
 

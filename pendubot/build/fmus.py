@@ -22,7 +22,7 @@ from pathlib import Path
 # copy bundled in that FMU's resources (no binaries in it) instead of the installed package.
 from pythonfmu import FmuBuilder
 
-from pendubot import FMU_DIR, ROOT
+from pendubot import BUILD_ROOT
 from pendubot.build.archive import serialize_description, set_content_guid, write_reproducible_zip
 from pendubot.build.bundle import FMU_SOURCES, package_files, package_name  # FMU_SOURCES: also for the tests
 from pendubot.build.native_proxy import wrap_binaries
@@ -58,12 +58,13 @@ globals().setdefault("_references_pythonfmu_releases", []).append(globals())
 '''
 
 
-CROSS_CHECK_DIR = ROOT / "cross-check"
+CROSS_CHECK_DIR = BUILD_ROOT / "cross-check"   # the checkout's (not committed), else the current folder's
 
 
-def build_all(dest=FMU_DIR, log=print, cross_check_dir=None):
-    """Build the four FMUs into dest; with cross_check_dir, also write their FMI Cross-Check folders."""
-    dest = Path(dest)
+def build_all(dest=None, log=print, cross_check_dir=None):
+    """Build the FMUs into dest (default: the checkout's fmus/, or ./fmus when installed); with cross_check_dir,
+    also write their FMI Cross-Check folders."""
+    dest = Path(BUILD_ROOT / "fmus" if dest is None else dest)
     dest.mkdir(parents=True, exist_ok=True)
     paths = [build_fmu(source, dest) for source in FMU_SOURCES]
     for path in paths:

@@ -22,11 +22,11 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from pendubot import ROOT
+from pendubot import SOURCE_ROOT
 from pendubot.build.archive import serialize_description, set_content_guid, write_reproducible_zip
 from pendubot.errors import PendubotError
 
-NATIVE_DIR = ROOT / "native"
+NATIVE_DIR = SOURCE_ROOT / "native"   # the checkout's native/, or an installed package's copy (pendubot/src/native/)
 PREBUILT_PROXY = NATIVE_DIR / "linux64" / "pendubot_fmi2_proxy.so"
 PROXY_SOURCES = ("proxy.h", "proxy_python.c", "proxy_uri.c", "pendubot_fmi2_proxy.c")  # hash order, as in the Makefile
 PLATFORM_DIR = "binaries/linux64"

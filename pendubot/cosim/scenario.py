@@ -19,6 +19,7 @@ from pathlib import Path
 from pendubot.cosim import schema
 from pendubot.cosim.toml_file import TomlFile
 from pendubot.errors import PendubotError
+from pendubot.shipped import resolve
 
 CONNECTION = re.compile(r"^\s*([A-Za-z_][\w]*)\.([\w.\[\]]+)\s*->\s*([A-Za-z_][\w]*)\.([\w.\[\]]+)\s*$")
 
@@ -102,7 +103,7 @@ class Scenario:
 
 def load_scenario(path, overrides=None):
     """Parse and check a scenario file. overrides: {"inst.var": value} applied over [components.*.values]."""
-    file = TomlFile.read(path, ScenarioError, "`pendubot list` shows the shipped scenarios")
+    file = TomlFile.read(resolve(path), ScenarioError, "`pendubot list` shows the shipped scenarios")
     return scenario_from_file(file, overrides)
 
 

@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass
 
 from pendubot.cosim.toml_file import key_name
-from plant_src.pendubot_dynamics import PAPER_PARAMETERS, POSITIVE_PARAMETERS
+from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS, POSITIVE_PARAMETERS
 
 MODES = ("sampled-data", "jacobi")
 COMBINE = ("product", "zip", "one_at_a_time")

@@ -17,8 +17,8 @@ import control
 import numpy as np
 import scipy.linalg
 
-from controller_src import pendubot_kalman as kf
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import pendubot_kalman as kf
+from pendubot.sources import pendubot_dynamics as dyn
 from pendubot.model.paper import PAPER_LQR_Q, PAPER_LQR_R, PAPER_QN, PAPER_RN_FOR_L, TS_S
 
 

@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 
-from plant_src.pendubot_dynamics import PAPER_PARAMETERS  # noqa: E402
+from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS  # noqa: E402
 
 MODE_COLOURS = {0: ("tab:orange", "swinging up"), 1: ("tab:blue", "balancing")}
 

@@ -10,6 +10,7 @@ from pendubot.cosim.scenario import ScenarioError, load_scenario, whole_steps
 from pendubot.cosim.schema import is_kind
 from pendubot.cosim.toml_file import TomlFile, key_name
 from pendubot.errors import PendubotError
+from pendubot.shipped import SWEEP, resolve
 
 DESIGN_TARGETS = set(schema.DESIGN) - {"lqr_component", "kalman_component", "plant"}
 NEEDS_LQR = {"lqr_Q", "lqr_R", "lqr_method"}
@@ -93,7 +94,7 @@ class Sweep:
 
 def load_sweep(path):
     """Parse and check a sweep file (and load its base scenarios). Raises SweepError naming the file and key."""
-    file = TomlFile.read(path, SweepError, "the shipped sweeps are in scenarios/sweeps/")
+    file = TomlFile.read(resolve(path, SWEEP), SweepError, "`pendubot list` shows the shipped sweeps")
     file.path = file.path.resolve()
     schema.check(file, schema.SWEEP)
     data = file.data
@@ -308,7 +309,7 @@ def target_info(sweep, scenario, base_name, target, optional=False):
             raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no design.kalman_component; "
                                              "remove the base or the target")
         if key.startswith("plant."):
-            from plant_src.pendubot_dynamics import PAPER_PARAMETERS
+            from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS
             if not d:
                 raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no [design] block")
             name = key[len("plant."):]
