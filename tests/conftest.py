@@ -1,4 +1,20 @@
-"""Shared fixtures. FMUs are always built into pytest's temporary folders, never into fmus/."""
+"""Shared fixtures. FMUs are always built into pytest's temporary folders, never into fmus/.
+
+Optional tools: a test that needs a tool the machine may lack calls require_or_skip(variable, reason). It skips,
+or fails when the variable is set (.ci/run sets every one of them, so that a missing tool fails CI instead of
+leaving a tier untested):
+
+| variable | tools | tier |
+|---|---|---|
+| PENDUBOT_REQUIRE_C_TOOLS | gcc, make, binutils (nm, objdump, readelf, objcopy) | the C hosts and fuzzer, the proxy's build checks |
+| PENDUBOT_REQUIRE_FMI_SIM | fmi-sim (cargo install fmi-sim) | the fmi-sim runs |
+| PENDUBOT_REQUIRE_VALGRIND | valgrind | the memcheck of a whole C-host run |
+| PENDUBOT_REQUIRE_SHARED_LIBPYTHON | a shared libpython of the running Python | the proxy's libpython override |
+
+Markers (pyproject.toml): `fmu` is given here to every test that uses the FMUs built from the sources (the
+built_fmus fixture, directly or through another fixture); `slow` is written on the tests that take longest.
+"""
+import os
 import shutil
 import signal
 import zipfile
@@ -8,7 +24,32 @@ import pytest
 from pendubot.build.fmus import FMU_SOURCES, build_all
 from pendubot.fmi.harness import FmuHarness
 
-MODELS = tuple(source.model for source in FMU_SOURCES)  # PendubotPlant, NoiseSource, KalmanEstimator, LqrGain
+MODELS = tuple(source.model for source in FMU_SOURCES)  # the eight FMUs: PendubotPlant, NoiseSource, ...
+REQUIRE_VARIABLES = ("PENDUBOT_REQUIRE_C_TOOLS", "PENDUBOT_REQUIRE_FMI_SIM", "PENDUBOT_REQUIRE_VALGRIND",
+                     "PENDUBOT_REQUIRE_SHARED_LIBPYTHON")
+C_TOOLS = ("gcc", "make", "nm", "objdump", "readelf", "objcopy")
+
+
+def require_or_skip(variable, reason):
+    """Skip the calling test (or fixture) because of `reason`, a missing tool; fail instead when the environment
+    variable `variable` is set to anything but "" or "0"."""
+    assert variable in REQUIRE_VARIABLES, f"{variable} is not one of conftest.REQUIRE_VARIABLES"
+    if os.environ.get(variable, "") not in ("", "0"):
+        pytest.fail(f"{reason}; {variable} is set, so this test must run, not skip", pytrace=False)
+    pytest.skip(f"{reason} (set {variable}=1 to make this a failure)")
+
+
+def require_tools(variable, *tools, why=""):
+    """require_or_skip unless every program in `tools` is on PATH."""
+    missing = [tool for tool in tools if shutil.which(tool) is None]
+    if missing:
+        require_or_skip(variable, f"{', '.join(missing)} not on PATH{why}")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "built_fmus" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.fmu)
 
 
 @pytest.fixture(scope="session")
@@ -44,8 +85,7 @@ def open_fmu(built_fmus):
 def c_tools(tmp_path_factory):
     """The proxy, the C test host (fmi2_host) and the C fuzz host (fmi2_fuzz) compiled from native/ into a
     temporary folder; returns that folder. No Python is linked into the hosts."""
-    if shutil.which("gcc") is None or shutil.which("make") is None:
-        pytest.skip("gcc and make are needed to compile the C hosts in native/")
+    require_tools("PENDUBOT_REQUIRE_C_TOOLS", "gcc", "make", why=": they compile the C hosts in native/")
     from pendubot.build import native_proxy
     out = tmp_path_factory.mktemp("c_tools")
     native_proxy.compile_proxy(out)

@@ -13,6 +13,7 @@ interpolates the input table itself. The plant integrates over h, so its traject
 SwingUpController not at all.
 1e-12 allows for that and for nothing else.
 """
+import ast
 import hashlib
 import math
 import os
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import require_or_skip, require_tools
 
 from pendubot.build import archive
 from pendubot.build import fmus as build
@@ -127,12 +129,9 @@ def _no_python_in(executable):
 
 @pytest.mark.parametrize("model", MODELS)
 def test_fmi_sim_runs_each_fmu_without_python_and_matches_fmpy(fmus, model, tmp_path):
+    require_tools("PENDUBOT_REQUIRE_FMI_SIM", "fmi-sim",
+                  why=" (cargo install fmi-sim; building it needs Debian's libclang-dev)")
     fmi_sim = shutil.which("fmi-sim")
-    if fmi_sim is None:
-        message = "fmi-sim is not on PATH (cargo install fmi-sim; building it needs Debian's libclang-dev)"
-        if os.environ.get("PENDUBOT_REQUIRE_FMI_SIM"):  # set by .ci/run: there the test must not skip
-            pytest.fail(message)
-        pytest.skip(message)
     _no_python_in(fmi_sim)
     fmu, _ = fmus[model]
     table = _scripted_inputs(model)
@@ -222,7 +221,8 @@ def test_override_variable_selects_the_python_library(fmus, c_host, tmp_path, ho
     libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
     chosen = Path(libdir or "", soname or "")
     if not (libdir and soname and chosen.is_file()):
-        pytest.skip("this Python has no shared libpython to point the override at")
+        require_or_skip("PENDUBOT_REQUIRE_SHARED_LIBPYTHON", "this Python has no shared libpython to point the "
+                        "override at (build it with --enable-shared)")
     spec, _ = host_spec(fmus["LqrGain"][0], tmp_path / "LqrGain")
     run = subprocess.run([str(c_host), "3", "0.01", spec], env={OVERRIDE_VARIABLE: str(chosen)},
                          capture_output=True, text=True, timeout=60)
@@ -347,22 +347,60 @@ def test_committed_proxy_is_built_from_the_committed_source():
 
 
 def test_proxy_compiles_reproducibly(tmp_path):
-    if shutil.which("gcc") is None or shutil.which("make") is None:
-        pytest.skip("gcc and make are needed to compile native/pendubot_fmi2_proxy.c")
+    require_tools("PENDUBOT_REQUIRE_C_TOOLS", "gcc", "make", why=": they compile native/pendubot_fmi2_proxy.c")
     first = native_proxy.compile_proxy(tmp_path / "a")
     second = native_proxy.compile_proxy(tmp_path / "b")
     assert first.read_bytes() == second.read_bytes()
-    info = _build_info()
-    local = _build_info_of(tmp_path / "a")
-    if (local["compiler"], local["linker"]) != (info["compiler"], info["linker"]):
-        pytest.skip(f"local toolchain ({local['compiler']}; {local['linker']}) differs from the one that built "
-                    f"the committed proxy ({info['compiler']}; {info['linker']}): bytes may differ")
-    assert first.read_bytes() == PREBUILT_PROXY.read_bytes(), "the committed proxy is stale: run `make -C native`"
 
 
 def _build_info_of(folder):
     text = (folder / "BUILD-INFO.txt").read_text()
     return dict(line.split(": ", 1) for line in text.splitlines() if ": " in line)
+
+
+def _source_literals():
+    """The string literals of the proxy's sources (8 bytes or more, a trailing newline dropped), as bytes."""
+    literals = set()
+    for name in PROXY_SOURCES:
+        text = re.sub(r"//[^\n]*|/\*.*?\*/", "", (NATIVE_DIR / name).read_text(), flags=re.S)
+        for match in re.finditer(r'"((?:[^"\\\n]|\\.)*)"', text):
+            try:
+                literal = ast.literal_eval(f'b"{match.group(1)}"').rstrip(b"\n")
+            except (SyntaxError, ValueError):  # not ASCII, or a C escape Python does not read: not compared
+                continue
+            if len(literal) >= 8:
+                literals.add(literal)
+    return literals
+
+
+def _rodata(binary, folder):
+    out = folder / f"{binary.name}.rodata"
+    subprocess.run(["objcopy", "-O", "binary", "--only-section=.rodata", str(binary), str(out)], check=True)
+    return out.read_bytes()
+
+
+def test_committed_proxy_is_not_stale(tmp_path):
+    """The committed binary is what the committed source compiles to. With the toolchain that built it (recorded in
+    BUILD-INFO.txt): the same bytes. With any other toolchain the bytes may differ, so it compares what the source
+    alone decides: the exported symbols, and the string literals (every message of the guard) that the local build
+    keeps in .rodata must all be in the committed binary's .rodata (a changed or added message that was not rebuilt
+    fails this). Measured with other code-generation flags (gcc -fno-inline-functions-called-once
+    -fno-tree-vectorize): other bytes, the same 131 of the sources' 136 literals in both."""
+    require_tools("PENDUBOT_REQUIRE_C_TOOLS", "gcc", "make", "objcopy", "nm",
+                  why=": they compile and inspect native/pendubot_fmi2_proxy.c")
+    local = native_proxy.compile_proxy(tmp_path / "local")
+    info, built = _build_info(), _build_info_of(tmp_path / "local")
+    assert built["source-sha256"] == info["source-sha256"], "the proxy's sources changed: run `make -C native`"
+    if (built["compiler"], built["linker"]) == (info["compiler"], info["linker"]):
+        assert local.read_bytes() == PREBUILT_PROXY.read_bytes(), "the committed proxy is stale: run `make -C native`"
+    assert _dynamic_symbols(local) == _dynamic_symbols(PREBUILT_PROXY)
+    literals = _source_literals()
+    kept, committed = _rodata(local, tmp_path), _rodata(PREBUILT_PROXY, tmp_path)
+    in_local = {literal for literal in literals if literal in kept}
+    assert len(in_local) >= 0.8 * len(literals), (len(in_local), len(literals))  # the comparison compares
+    missing = sorted(literal for literal in in_local if literal not in committed)
+    assert not missing, f"the committed proxy lacks these messages of the source (stale: run `make -C native`): " \
+                        f"{missing[:5]}"
 
 
 def _pythonfmu_library():
@@ -382,8 +420,7 @@ def _glibc_versions(path):
 
 
 def test_proxy_exports_what_pythonfmu_exports_and_is_not_tied_to_this_machine():
-    if shutil.which("nm") is None or shutil.which("objdump") is None:
-        pytest.skip("binutils (nm, objdump) are needed to inspect the binaries")
+    require_tools("PENDUBOT_REQUIRE_C_TOOLS", "nm", "objdump", "readelf", why=": binutils inspect the binaries")
     real = _pythonfmu_library()
     assert _dynamic_symbols(PREBUILT_PROXY) == _dynamic_symbols(real)
     assert max(_glibc_versions(PREBUILT_PROXY)) <= max(_glibc_versions(real)), \
