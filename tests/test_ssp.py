@@ -25,7 +25,7 @@ from lxml import etree
 from pendubot.cosim.scenario import ScenarioError, load_scenario
 from pendubot.design.block import designed_values
 from pendubot.interop.ssp_export import export_ssp
-from pendubot.interop.ssp_format import NSMAP, PB_ANNOTATION, validate_ssp
+from pendubot.interop.ssp_format import NSMAP, PARAMETER_SET_NAME, PB_ANNOTATION, validate_ssp
 from pendubot.interop.ssp_import import import_ssp
 from pendubot.run.runner import run_scenario
 
@@ -273,6 +273,46 @@ def test_libcosim_only_warns_about_a_misspelt_parameter(exported, libcosim, tmp_
     _, good = libcosim.run_ssp_in_libcosim(exported["lqr_nominal"], 4.0, 0.01, ["lqr.tau"])
     _, bad = libcosim.run_ssp_in_libcosim(misspelt, 4.0, 0.01, ["lqr.tau"])
     assert 0 < float(np.max(np.abs(good["lqr.tau"] - bad["lqr.tau"]))) < 1e-4   # the paper's printed K1, not ours
+
+
+# --- ecos ----------------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ecos():
+    from pendubot.interop import ecos as ecos_run
+    available, reason = ecos_run.ecos_available()   # before importing ecospy: it needs libtbb loaded first
+    if not available:
+        pytest.skip(reason)
+    return ecos_run
+
+
+def test_every_parameter_set_of_the_export_has_one_name(exported):
+    """A tool that applies one named parameter set (ecos: --parameterSet NAME) applies every component's values.
+    Before: one name per component ("plant_values", "lqr_values", ...), so ecos applied one component's only."""
+    for ssp in exported.values():
+        names = [p.get("name") for p in ssd_root(ssp).iterfind(".//ssv:ParameterSet", NSMAP)]
+        assert len(names) >= 2 and set(names) == {PARAMETER_SET_NAME} == {"values"}
+
+
+def test_ecos_with_the_one_parameter_set_equals_our_jacobi_mode(exported, ecos):
+    """ecos (ecospy) runs our exported LQG with init(parameter_set="values") as our Jacobi mode runs lqg.toml.
+    ecos reads an FMU's variables live: an input shows what was passed along its connection at t_k, which is our
+    record of the connection's source at t_k (an output with direct feedthrough, read live, is already computed
+    from that new input, so the connections are compared at their targets); the plant's outputs directly."""
+    jacobi = run_scenario(ROOT / "scenarios" / "lqg.toml", mode="jacobi", **QUIET)
+    assert jacobi.status == "ok", jacobi.error
+    sc = jacobi.scenario
+    pairs = {".".join(c.target): ".".join(c.source) for c in sc.connections}
+    pairs.update({name: name for name in jacobi.signals if name.startswith("plant.")})
+    time, signals = ecos.run_ssp_in_ecos(exported["lqg"], sc.stop_s, sc.step_s, sorted(pairs) + ["lqr.K1"])
+    assert len(time) == len(jacobi.time) == sc.steps + 1
+    np.testing.assert_allclose(time, jacobi.time, rtol=0, atol=1e-12)
+    worst = {ours: float(np.max(np.abs(signals[theirs] - jacobi.signals[ours]))) for theirs, ours in pairs.items()}
+    assert max(worst.values()) < 1e-9, f"ecos and our Jacobi mode differ: {worst}"
+    designed = designed_values(load_scenario(ROOT / "scenarios" / "lqg.toml"))["lqr"]["K1"]
+    assert np.all(signals["lqr.K1"] == designed)
+    # without the set's name ecos applies none of the values: the plant stays exactly upright
+    _, defaults = ecos.run_ssp_in_ecos(exported["lqg"], 0.5, sc.step_s, ["plant.q1"], parameter_set=None)
+    assert np.all(defaults["plant.q1"] == np.pi / 2) and jacobi.signals["plant.q1"][0] != np.pi / 2
 
 
 def test_jacobi_mode_delays_the_first_step_like_every_other():

@@ -146,10 +146,18 @@ def described(path):
 
 def extracted(path):
     """The folder an FMU is extracted to, once per process: runs after the first reuse it (no unzip, and no new
-    resources folder on sys.path for pythonfmu FMUs, whose Python modules stay loaded anyway). Removed at exit."""
+    resources folder on sys.path for pythonfmu FMUs, whose Python modules stay loaded anyway). Removed at exit;
+    when fmpy refuses to extract the FMU, removed at once, and a ScenarioError says why."""
     key = _file_key(path)
     if key not in _EXTRACTED:
         folder = tempfile.mkdtemp(prefix=f"pendubot_{path.stem}_")
-        _EXTRACTED[key] = extract(str(path), unzipdir=folder)
+        try:
+            _EXTRACTED[key] = extract(str(path), unzipdir=folder)
+        except BaseException as exc:
+            shutil.rmtree(folder, ignore_errors=True)
+            if not isinstance(exc, Exception):
+                raise
+            raise ScenarioError(f"{path}: the FMU cannot be extracted ({' '.join(str(exc).split())}); "
+                                "rebuild or re-export it") from None
         atexit.register(shutil.rmtree, folder, True)
     return _EXTRACTED[key]

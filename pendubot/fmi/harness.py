@@ -14,6 +14,7 @@ harness stops calling the instance: set/get raise RuntimeError, do_step returns 
 """
 import math
 import shutil
+import tempfile
 from pathlib import Path
 
 from fmpy import extract, read_model_description
@@ -28,19 +29,26 @@ class FmuHarness:
         self.instance = FmuInstance(self.path, instance_name or self.path.stem)
         self.description = self.instance.description
         self._own_dir = unzip_dir is None
-        if unzip_dir is not None and (Path(unzip_dir) / "modelDescription.xml").exists():
+        reuse = unzip_dir is not None and (Path(unzip_dir) / "modelDescription.xml").exists()
+        if reuse:
             # a folder this FMU was already extracted to (e.g. by another instance, which shares its binary):
             # extracting again would overwrite a shared library that is loaded in this process
             found = read_model_description(str(unzip_dir)).guid
             if found != self.description.guid:
                 raise ValueError(f"{unzip_dir} holds another FMU (guid {found}, not {self.description.guid}); "
                                  "pass an empty folder or the folder this FMU was extracted to")
-            self.unzip_dir = str(unzip_dir)
-        else:
-            self.unzip_dir = extract(str(self.path), unzipdir=unzip_dir)
+        # our own folder (not fmpy's mkdtemp), so that it is removed again when extracting or instantiating fails
+        self.unzip_dir = tempfile.mkdtemp(prefix=f"pendubot_{self.path.stem}_") if self._own_dir else str(unzip_dir)
+        try:
+            if not reuse:
+                self.unzip_dir = extract(str(self.path), unzipdir=self.unzip_dir)
+            self.instance.instantiate(self.unzip_dir)
+        except BaseException:
+            if self._own_dir:
+                shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            raise
         self.variables = self.instance.variables
         self.messages = self.instance.messages
-        self.instance.instantiate(self.unzip_dir)
         self.fmu = self.instance.slave
         self.instance_name = self.instance.log_name
         self.start_time = 0.0

@@ -40,7 +40,7 @@ def ecos_available():
         _load()
         return True, ""
     except Exception as exc:   # ImportError, OSError from the shared library
-        return False, f"ecospy cannot be used here: {exc!r}"
+        return False, f"ecospy cannot be used here (pip install ecospy tbb): {exc!r}"
 
 
 def run_ssp_in_ecos(ssp_file, stop_s, step_s, variables, parameter_set=PARAMETER_SET_NAME, log_level="warn"):

@@ -135,8 +135,9 @@ class SspArchive:
                         raise self.error(info.filename, f"decompresses to more than its declared "
                                                         f"{info.file_size:,} bytes; the archive is damaged")
                     if self.written > self.limits.total_bytes:
-                        raise self.error(info.filename, f"brings what was read to over the limit of "
-                                                        f"{self.limits.total_bytes:,} bytes (ArchiveLimits.total_bytes)")
+                        raise self.error(info.filename, f"brings what was read over the limit of "
+                                                        f"{self.limits.total_bytes:,} bytes "
+                                                        "(ArchiveLimits.total_bytes)")
                     yield chunk
         except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError,
                 OSError) as exc:   # a corrupt stream (zlib, bz2, lzma), a bad CRC, an unsupported method
