@@ -1,77 +1,237 @@
-"""The package as `pip install .` makes it: the wheel carries the FMUs and the shipped scenarios, and an installed
-pendubot lists and runs them from any folder (no checkout on the path).
+"""The package as `pip install .` makes it: the wheel's one top-level package (pendubot) carries the FMUs, the shipped
+scenarios and the FMUs' sources with the prebuilt C proxy; installed into a fresh virtual environment, pendubot
+lists, runs (by the names `list` prints and by short names), sweeps and builds from an empty folder, with no
+checkout on the path.
 
-Reference: the checkout's fmus/ and scenarios/ (what the wheel must carry) and README's command line.
+The fresh environment gets the dependencies from this checkout's environment through a .pth file that names its
+site-packages (a .pth line only adds a folder to sys.path: the .pth files inside it, among them this checkout's
+editable install, are not read), so nothing is downloaded and the checkout is not importable there.
+
+Reference: the checkout's fmus/, scenarios/, plant_src/, controller_src/, fmu_runtime/ and native/ (what the wheel
+must carry, byte for byte), README's command line, and pendubot.shipped's naming rules.
 """
+import json
 import os
 import shutil
 import subprocess
 import sys
 import sysconfig
 import zipfile
+from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
-from pendubot import ROOT
+from pendubot import ROOT, SCENARIO_DIR, shipped
+from pendubot.build.bundle import FMU_SOURCES, RUNTIME_SOURCE
+from pendubot.build.native_proxy import PREBUILT_PROXY
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory):
-    """The wheel built from this checkout, installed into a folder of its own; (wheel, that folder)."""
-    tmp = tmp_path_factory.mktemp("package")
+def wheel(tmp_path_factory):
+    """The wheel built from a copy of this checkout (offline, no build isolation)."""
+    tmp = tmp_path_factory.mktemp("wheel")
     source = tmp / "source"  # setuptools writes build/ and *.egg-info into the tree it builds: a copy, not ROOT
     top_level = shutil.ignore_patterns(".git", ".venv*", "build", "results", "cross-check")
     anywhere = shutil.ignore_patterns("*.egg-info", "__pycache__", ".pytest_cache")
     shutil.copytree(ROOT, source, ignore=lambda folder, names: anywhere(folder, names) | (
         top_level(folder, names) if folder == str(ROOT) else set()))
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                            "-w", str(tmp / "wheel"), str(source)], capture_output=True, text=True, timeout=600)
+                            "-w", str(tmp / "dist"), str(source)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr[-3000:]
-    wheel = next((tmp / "wheel").glob("*.whl"))
-    install = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q",
-                              "--target", str(tmp / "site"), str(wheel)], capture_output=True, text=True, timeout=600)
+    return next((tmp / "dist").glob("*.whl"))
+
+
+@pytest.fixture(scope="module")
+def venv(wheel, tmp_path_factory):
+    """A fresh virtual environment with the wheel installed (--no-deps --no-index); the dependencies come from this
+    checkout's environment (module docstring). Returns its folder."""
+    env_dir = tmp_path_factory.mktemp("venv") / "env"
+    made = subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env_dir)], capture_output=True,
+                          text=True, timeout=120)
+    assert made.returncode == 0, made.stderr[-3000:]
+    python = env_dir / "bin" / "python"
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               capture_output=True, text=True, check=True, env=_clean_env()).stdout.strip())
+    paths = dict.fromkeys([sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]])
+    (site / "zz_dependencies_from_the_checkout_env.pth").write_text("".join(f"{p}\n" for p in paths))
+    install = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps",
+                              "--no-index", "-q", str(wheel)], capture_output=True, text=True, timeout=600)
     assert install.returncode == 0, install.stderr[-3000:]
-    return wheel, tmp / "site"
+    return env_dir
 
 
-def test_the_wheel_carries_the_fmus_and_the_shipped_scenarios(installed):
-    names = set(zipfile.ZipFile(installed[0]).namelist())
+def _clean_env():
+    return {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP")}
+
+
+def _site(venv):
+    return next((venv / "lib").glob("python3*/site-packages"))
+
+
+def _pendubot(venv, args, cwd, timeout=300):
+    """The installed `pendubot` console script, run in cwd."""
+    return subprocess.run([str(venv / "bin" / "pendubot"), *args], cwd=cwd, env=_clean_env(), capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def _python(venv, code, cwd):
+    return subprocess.run([str(venv / "bin" / "python"), "-c", code], cwd=cwd, env=_clean_env(),
+                          capture_output=True, text=True, timeout=120)
+
+
+def _ok(done):
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stdout[-2000:] + done.stderr[-3000:]
+    return done
+
+
+# -- the wheel --------------------------------------------------------------------------------------------------
+
+def test_the_wheels_only_top_level_package_is_pendubot(wheel):
+    names = zipfile.ZipFile(wheel).namelist()
+    dist_info = "pendubot_lqg-0.1.0.dist-info"
+    assert {name.split("/")[0] for name in names} == {"pendubot", dist_info}
+
+
+def test_the_wheel_carries_the_fmus_and_the_shipped_scenarios(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
     expected = {f"pendubot/data/{p.relative_to(ROOT).as_posix()}"
                 for p in [*(ROOT / "fmus").glob("*.fmu"), *(ROOT / "scenarios").rglob("*.toml")]}
     assert expected and expected <= names, sorted(expected - names)
 
 
-def _installed_pendubot(site, args, cwd):
-    # -S: no site-packages, so no .pth file puts this checkout's editable install on the path; the libraries
-    # come after the installed package on PYTHONPATH
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), sysconfig.get_paths()["purelib"],
-                                                      sysconfig.get_paths()["platlib"]]))
-    code = ("import sys, pendubot, pendubot.cli; print('from', pendubot.__file__); "
-            "sys.exit(pendubot.cli.main(sys.argv[1:]))")
-    return subprocess.run([sys.executable, "-S", "-c", code, *args], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=300)
+def test_the_wheel_carries_every_file_an_fmu_build_reads_byte_for_byte(wheel):
+    """Each FMU's bundled files (pendubot.build.bundle) and the prebuilt proxy, under pendubot/src/."""
+    read = {RUNTIME_SOURCE, PREBUILT_PROXY.relative_to(ROOT).as_posix()}
+    for source in FMU_SOURCES:
+        read |= {source.script, *source.modules, f"{Path(source.script).parent.as_posix()}/__init__.py"}
+    with zipfile.ZipFile(wheel) as archive:
+        names = set(archive.namelist())
+        missing = sorted(p for p in read if f"pendubot/src/{p}" not in names)
+        assert not missing
+        differ = sorted(p for p in read if archive.read(f"pendubot/src/{p}") != (ROOT / p).read_bytes())
+        assert not differ
 
 
-def test_an_installed_pendubot_lists_and_runs_the_shipped_scenarios_from_any_folder(installed, tmp_path):
-    site = installed[1]
-    listed = _installed_pendubot(site, ["list"], tmp_path)
-    assert listed.returncode == 0, listed.stderr[-3000:]
-    assert f"from {site}" in listed.stdout, listed.stdout   # the installed copy, not the checkout
-    assert "scenarios/lqg.toml" in listed.stdout and "scenarios/sweeps/noise_lqr_vs_lqg.toml" in listed.stdout
-    scenario = site / "pendubot" / "data" / "scenarios" / "lqr_nominal.toml"
-    run = _installed_pendubot(site, ["run", str(scenario), "--out", "out"], tmp_path)
-    assert run.returncode == 0, run.stderr[-3000:]
-    assert (tmp_path / "out" / "metrics.json").is_file() and (tmp_path / "out" / "timeseries.csv").is_file()
+# -- installed, from an empty folder ----------------------------------------------------------------------------
+
+def test_installed_there_is_no_top_level_fmu_source_package_and_pendubot_is_the_installed_copy(venv, tmp_path):
+    code = ("import importlib.util, json, pendubot, pendubot.sources as s; print(json.dumps([pendubot.__file__, "
+            "[importlib.util.find_spec(n) is None for n in ('plant_src', 'controller_src', 'fmu_runtime')], "
+            "s.pendubot_lqr.__name__, s.pendubot_dynamics.__file__]))")
+    where, absent, lqr_name, dynamics_file = json.loads(_ok(_python(venv, code, tmp_path)).stdout)
+    site = _site(venv)
+    assert Path(where) == site / "pendubot" / "__init__.py"
+    assert absent == [True, True, True]
+    assert lqr_name == "pendubot.src.controller_src.pendubot_lqr"
+    assert Path(dynamics_file) == site / "pendubot" / "src" / "plant_src" / "pendubot_dynamics.py"
 
 
-def test_an_installed_pendubot_runs_a_sweep_on_the_batch_engine(installed, tmp_path):
+def test_installed_pendubot_runs_the_names_list_prints_and_short_names(venv, tmp_path):
+    listed = _ok(_pendubot(venv, ["list"], tmp_path)).stdout.splitlines()
+    assert listed[0].startswith("#") and "current folder" in listed[0]   # the header says how names resolve
+    names = [line.partition(":")[0] for line in listed[1:]]
+    assert names == [name for name, _ in shipped.shipped()]   # the same as the checkout's
+    assert "scenarios/lqr_nominal.toml" in names and "scenarios/sweeps/noise_lqr_vs_lqg.toml" in names
+    run = _ok(_pendubot(venv, ["run", "scenarios/lqr_nominal.toml", "--out", "X"], tmp_path))
+    assert run.stdout.startswith("lqr_nominal.toml: ")
+    assert (tmp_path / "X" / "metrics.json").is_file() and (tmp_path / "X" / "timeseries.csv").is_file()
+    run = _ok(_pendubot(venv, ["run", "lqg"], tmp_path))   # the other forms: the next tests
+    assert run.stdout.startswith("lqg.toml: ") and ", 401 points," in run.stdout, run.stdout
+
+
+def test_installed_every_form_of_a_shipped_name_resolves_into_the_package(venv, tmp_path):
+    forms = {"scenarios/lqg.toml": "lqg.toml", "lqg.toml": "lqg.toml", "lqg": "lqg.toml",
+             "sweeps/swing_up": "sweeps/swing_up.toml", "scenarios/sweeps/swing_up.toml": "sweeps/swing_up.toml"}
+    code = ("import json, sys; from pendubot.shipped import SWEEP, resolve; "
+            "print(json.dumps({n: str(resolve(n)) for n in sys.argv[1:]} | {'swing_up (sweep)': "
+            "str(resolve('swing_up', SWEEP))}))")
+    done = subprocess.run([str(venv / "bin" / "python"), "-c", code, *forms], cwd=tmp_path, env=_clean_env(),
+                          capture_output=True, text=True, timeout=120)
+    resolved = json.loads(_ok(done).stdout)
+    scenarios = _site(venv) / "pendubot" / "data" / "scenarios"
+    assert resolved == {**{n: str(scenarios / f) for n, f in forms.items()},
+                        "swing_up (sweep)": str(scenarios / "sweeps" / "swing_up.toml")}
+
+
+def test_installed_a_file_in_the_current_folder_wins_over_the_shipped_one(venv, tmp_path):
+    text = (SCENARIO_DIR / "lqg.toml").read_text()
+    assert "stop_s = 4.0" in text and '"../fmus/' in text
+    fmus = _site(venv) / "pendubot" / "data" / "fmus"
+    (tmp_path / "lqg.toml").write_text(text.replace("stop_s = 4.0", "stop_s = 0.5").replace('"../fmus/', f'"{fmus}/'))
+    run = _ok(_pendubot(venv, ["run", "lqg.toml"], tmp_path))
+    assert ", 51 points," in run.stdout, run.stdout   # the local file's 0.5 s, not the shipped 4 s
+
+
+def test_installed_an_unknown_name_is_one_line_and_exit_2(venv, tmp_path):
+    done = _pendubot(venv, ["run", "no_such_scenario"], tmp_path)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert "no_such_scenario" in done.stderr and "pendubot list" in done.stderr
+
+
+def test_installed_pendubot_sweeps_a_shipped_sweep_by_its_short_name(venv, tmp_path):
+    done = _pendubot(venv, ["sweep", "noise_lqr_vs_lqg", "--limit", "3", "--workers", "0", "--no-plots",
+                            "--out", "S"], tmp_path)
+    assert done.returncode in (0, 1) and "Traceback" not in done.stderr, done.stdout[-2000:] + done.stderr[-3000:]
+    assert done.stdout.startswith("noise_lqr_vs_lqg.toml: 280 runs"), done.stdout
+    assert pq.read_table(tmp_path / "S" / "results.parquet").num_rows == 3
+
+
+def test_an_installed_pendubot_runs_a_sweep_on_the_batch_engine(venv, tmp_path):
     """The installed package has the batch engine, and its FMUs are the ones built from its own sources (the
     engine checks the bundled package's hash), so --engine batch is accepted and verifies against the FMUs."""
-    site = installed[1]
-    base = site / "pendubot" / "data" / "scenarios" / "lqg.toml"
+    base = _site(venv) / "pendubot" / "data" / "scenarios" / "lqg.toml"
     (tmp_path / "mc.toml").write_text(f'base = "{base}"\nseed = 3\n[experiment]\nstop_s = 0.5\n'
                                       '[monte_carlo]\nruns = 4\nseeds = ["noise.seed"]\n')
-    run = _installed_pendubot(site, ["sweep", "mc.toml", "--engine", "batch", "--workers", "0", "--no-plots",
-                                     "--out", "out"], tmp_path)
-    assert run.returncode == 0, run.stderr[-3000:]
+    run = _ok(_pendubot(venv, ["sweep", "mc.toml", "--engine", "batch", "--workers", "0", "--no-plots",
+                               "--out", "out"], tmp_path))
     assert "lqg: batch engine" in run.stdout and "3 batch-engine runs rerun on the FMUs, identical" in run.stdout
+
+
+def test_installed_pendubot_build_makes_the_shipped_fmus_byte_for_byte(venv, tmp_path):
+    """`pendubot build` installed bundles the package's copy of the sources with its prebuilt proxy: the same FMUs
+    as fmus/. What it writes goes to the current folder (--out, and cross-check/), nothing into site-packages."""
+    site = _site(venv)
+    before = sorted(p.name for p in site.iterdir())
+    done = _ok(_pendubot(venv, ["build", "--out", "tmp"], tmp_path, timeout=600))
+    built = sorted(p.name for p in (tmp_path / "tmp").glob("*.fmu"))
+    assert built == sorted(f"{s.model}.fmu" for s in FMU_SOURCES), done.stdout
+    differ = [n for n in built if (tmp_path / "tmp" / n).read_bytes() != (ROOT / "fmus" / n).read_bytes()]
+    assert differ == []
+    assert (tmp_path / "cross-check").is_dir()
+    assert sorted(p.name for p in site.iterdir()) == before
+
+
+# -- the same names in the checkout -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, kind, expected", [
+    ("scenarios/lqg.toml", shipped.SCENARIO, "lqg.toml"),
+    ("lqg.toml", shipped.SCENARIO, "lqg.toml"),
+    ("lqg", shipped.SCENARIO, "lqg.toml"),
+    ("sweeps/noise_lqr_vs_lqg", shipped.SCENARIO, "sweeps/noise_lqr_vs_lqg.toml"),
+    ("sweeps/noise_lqr_vs_lqg", shipped.SWEEP, "sweeps/noise_lqr_vs_lqg.toml"),
+    ("scenarios/sweeps/noise_lqr_vs_lqg.toml", shipped.SWEEP, "sweeps/noise_lqr_vs_lqg.toml"),
+    ("noise_lqr_vs_lqg", shipped.SWEEP, "sweeps/noise_lqr_vs_lqg.toml"),
+    ("noise_lqr_vs_lqg.toml", shipped.SWEEP, "sweeps/noise_lqr_vs_lqg.toml"),
+])
+def test_in_the_checkout_a_shipped_name_resolves_from_any_folder(name, kind, expected, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert shipped.resolve(name, kind) == SCENARIO_DIR / expected
+
+
+def test_in_the_checkout_a_local_file_wins_and_an_unknown_name_is_left_as_it_is(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "lqg.toml").write_text("")
+    assert shipped.resolve("lqg.toml") == Path("lqg.toml")
+    assert shipped.resolve("lqg") == SCENARIO_DIR / "lqg.toml"
+    assert shipped.resolve("noise_lqr_vs_lqg") == Path("noise_lqr_vs_lqg")   # a sweep's short name, not a scenario's
+    assert shipped.resolve("../lqg.toml") == Path("../lqg.toml")
+    assert shipped.resolve(tmp_path / "nothing.toml") == tmp_path / "nothing.toml"
+
+
+def test_load_scenario_and_load_sweep_take_the_short_names(tmp_path, monkeypatch):
+    from pendubot.cosim.scenario import load_scenario
+    from pendubot.sweep.spec import load_sweep
+    monkeypatch.chdir(tmp_path)
+    assert load_scenario("lqg").path == SCENARIO_DIR / "lqg.toml"
+    assert load_sweep("noise_lqr_vs_lqg").path == (SCENARIO_DIR / "sweeps" / "noise_lqr_vs_lqg.toml").resolve()
