@@ -4,6 +4,13 @@ Reference: the same FMU run without interruption, with the same scripted inputs.
 state must give bit-identical outputs (docs/fmus.md: the internal state - plant state, filter estimate
 and covariance, random generator, the supervisor's mode - must be part of the FMU state, not only the registered
 variables).
+
+Between saving and restoring, the instance is moved away from the saved state in a way its outputs show: it runs
+on, then gets other inputs and (for each FMU) another value of a tunable parameter; the outputs must then differ
+from those at the save, and read right after setFMUstate (before any input is set) equal them. So a setFMUstate
+that did nothing, or restored only some of the state, fails also for the static laws (LqrGain, SwingUpController:
+their outputs are functions of the inputs and parameters, which are their whole state), and the run continued
+from the restored state must equal the uninterrupted one.
 """
 import math
 
@@ -68,6 +75,11 @@ def supervisor_inputs(k):
 
 
 SUPERVISOR_OUTPUTS = ("tau", "mode", "switch_time", "switches")
+# a tunable parameter per FMU, and a value other than any case's, set between save and restore
+PERTURBED_PARAMETER = {"PendubotPlant": {"b1": 0.003}, "NoiseSource": {"variance1": 0.5},
+                       "KalmanEstimator": {"Rn_11": 0.02}, "ExtendedKalmanEstimator": {"Rn_11": 0.02},
+                       "AdaptiveKalmanEstimator": {"Rn_11": 0.02}, "LqrGain": {"K3": -3.0},
+                       "SwingUpController": {"ke": 123.0}, "Supervisor": {"catch_level": 0.5}}
 
 
 CASES = {  # id -> (model, parameters, scripted inputs, outputs)
@@ -113,6 +125,23 @@ def run(fmu, inputs, outputs, k_from, k_to):
     return record
 
 
+def perturb(fmu, model, inputs, outputs, saved):
+    """Other inputs (the last ones before the save, each moved by 0.05) and another value of a tunable parameter;
+    asserts that the outputs now differ from `saved`, the outputs at the save."""
+    held = inputs(SPLIT - 1)
+    assert fmu.set(**{name: value + 0.05 for name, value in held.items()}, **PERTURBED_PARAMETER[model]) == 0
+    assert fmu.get(*outputs) != saved, "the perturbation does not show in the outputs: it tests nothing"
+
+
+def restore(fmu, state, inputs, outputs, saved, parameters):
+    """setFMUstate, then, before any input is set: the outputs, the inputs and the perturbed parameter as saved."""
+    fmu.fmu.setFMUstate(state)
+    assert fmu.get(*outputs) == saved, "after setFMUstate the outputs are not those of the saved state"
+    held = inputs(SPLIT - 1)  # the inputs set last before the state was saved are part of it
+    assert [fmu.get(name) for name in held] == list(held.values())
+    assert [fmu.get(name) for name in parameters] == list(parameters.values())
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_restored_state_continues_bit_identically(open_fmu, case):
     model, parameters, inputs, outputs = CASES[case]
@@ -126,16 +155,18 @@ def test_restored_state_continues_bit_identically(open_fmu, case):
     state = fmu.fmu.getFMUstate()
     serialized = fmu.fmu.serializeFMUstate(state)
     assert len(serialized) > 0
+    saved = fmu.get(*outputs)
+    kept = {name: fmu.get(name) for name in PERTURBED_PARAMETER[model]}   # the perturbed parameter's saved value
     assert run(fmu, inputs, outputs, SPLIT, STEPS) == uninterrupted[SPLIT:]
 
     for attempt in ("first", "second"):  # restoring does not use up or alias the saved state
-        fmu.fmu.setFMUstate(state)
-        held = inputs(SPLIT - 1)  # the inputs set last before the state was saved are part of it
-        assert [fmu.get(name) for name in held] == list(held.values())
+        perturb(fmu, model, inputs, outputs, saved)
+        restore(fmu, state, inputs, outputs, saved, kept)
         assert run(fmu, inputs, outputs, SPLIT, STEPS) == uninterrupted[SPLIT:], attempt
 
     copy = fmu.fmu.deSerializeFMUstate(serialized)
-    fmu.fmu.setFMUstate(copy)
+    perturb(fmu, model, inputs, outputs, saved)
+    restore(fmu, copy, inputs, outputs, saved, kept)
     assert run(fmu, inputs, outputs, SPLIT, STEPS) == uninterrupted[SPLIT:]
     fmu.fmu.freeFMUstate(copy)
     fmu.fmu.freeFMUstate(state)
@@ -144,7 +175,8 @@ def test_restored_state_continues_bit_identically(open_fmu, case):
     other = open_fmu(model, instance_name=f"{model}_restored")
     other.initialize()
     copy = other.fmu.deSerializeFMUstate(serialized)
-    other.fmu.setFMUstate(copy)
+    perturb(other, model, inputs, outputs, saved)
+    restore(other, copy, inputs, outputs, saved, kept)
     other.fmu.freeFMUstate(copy)
     assert run(other, inputs, outputs, SPLIT, STEPS) == uninterrupted[SPLIT:]
     assert fmu.errors() == other.errors() == reference.errors() == []
