@@ -1,76 +1,158 @@
-"""The recommended design (scenarios/lqg_tuned.toml) against the LQR on noisy states, on fixed-seed samples.
+"""The recommended design (scenarios/lqg_tuned.toml) against the LQR on noisy states: the README's claims, each
+tested as a paired comparison on the README's own sample.
 
-Reference: the issue's acceptance claim, checked on a sample here and on 500 seeds per cell in
-scenarios/sweeps/lqg_tuned_noise.toml (docs/design.md, "Beyond the paper"): at the paper's noise variance 0.001 the
-tuned LQG succeeds at least as often as the LQR on noisy states, with the paper's K and with the tuned K, at RMS
-torque at least 4 times lower; and so it does with the plant's masses within +-25 percent of the design's
-(scenarios/sweeps/lqg_tuned_mismatch.toml, 200 draws).
+The claims (README.md, "Beyond the paper: estimators compared", and docs/design.md):
+- the tuned LQG succeeds at least as often as the LQR on noisy states, with the paper's K (lqr_noisy.toml) and with
+  its own K (lqr_noisy_tuned.toml), at every noise variance of the README's first table (1e-5, 3e-5, 1e-4, 3e-4,
+  1e-3, 3e-3) and with the plant's masses within +-25 percent (the second table: 1e-5 and 1e-3);
+- at 4.6 to 5.6 times lower RMS torque than the LQR with the paper's K from noise 3e-5 up, 3.6 times at 1e-5 (the
+  README's sentences; its table's median RMS torques give them: 0.599 / 0.13 = 4.6 at 3e-5 ... 5.99 / 1.06 = 5.6
+  at 3e-3, 0.353 / 0.0974 = 3.6 at 1e-5). The LQR with the tuned K uses more torque than the one with the paper's K
+  at every level (the table), so the ratio to it is larger still: at least the paper-K ratio.
 
-The sample: N = 100 noise seeds, the same for every design (common random numbers). A success rate measured on N
-runs has a standard error of at most sqrt(p (1 - p) / N); for the difference of two rates near p = 0.9 (what both
-reach at this noise) it is at most sqrt(2 * 0.9 * 0.1 / N) = 0.042 (smaller with common seeds, which correlate
-the two). "At least as often" is checked as: tuned rate >= LQR rate - 2 * 0.042 (two standard errors). The paper's
-LQG (rate about 0.5 here) must fail that same check, so the check can tell a better design from a worse one.
-With mass errors (a second sample of N draws of masses and seeds) the rates are near 0.8: two standard errors are
-2 * sqrt(2 * 0.8 * 0.2 / N) = 0.113, and the paper's LQG (about 0.3) must fail that check too.
+The samples are the README's: the designs compared, run by the sweeps behind the tables with their seeds and draws
+(scenarios/sweeps/lqg_tuned_noise.toml: seed 2027, 500 draws; lqg_tuned_mismatch.toml: seed 2028, 200 draws). A
+sweep derives draw d's noise seed (and masses) from its seed and d alone, so the runs here are the table's runs:
+the rates and medians equal the table's (1e-3: 0.9 / 0.896 / 0.51 / 0.902; median torque 3.42 / 0.608). They run
+on the batch engine (pendubot.sweep.run_sweep, its verification sample rerun on the FMUs).
+
+Paired comparison (McNemar): on draw d both designs meet the same noise and masses, so the difference of their
+success rates is the mean of the paired differences d_i = tuned_i - lqr_i in {-1, 0, 1}; its standard error is
+that of the paired differences, sd(d_i) / sqrt(N) (only the discordant draws count; two independent rates near 0.9
+on 500 draws would have 0.019, the paired one at 1e-3 is 0.0072). "At least as often" fails when the mean
+difference is more than two of its standard errors below zero (z < -2); with no discordant draw it is 0 and
+passes. Measured on these samples: z >= +0.28 everywhere (the lowest: 1e-3, paper's K). Sensitivity:
+- the paper's LQG (lqg.toml) fails the same check where the README's table has it lower (3e-4, 1e-3, 3e-3, and
+  both levels with mass errors): the check is part of the test;
+- the paper's LQR weights (Q = diag(0.01, 0.1, 0.01, 1)) put into a copy of lqg_tuned.toml, a design 4.4 points
+  less often balanced at 1e-3, gives z = -4.08 at 1e-3 against the paper's K and torque ratios 3.50, 4.87, 5.98,
+  6.47, 6.72, 6.84: the test fails (measured 2026-12-20; the old check, two standard errors of two independent
+  rates, passed it).
+
+Tolerances: the ratios are checked to the README's two significant digits (the stated figure +-0.05: 4.55 to 5.65
+from 3e-5 up, 3.55 to 3.65 at 1e-5); measured 3.62, 4.61, 5.25, 5.49, 5.62, 5.63. The sample is fixed, so nothing
+but the last bits of library arithmetic moves them.
 """
+import math
+
 import numpy as np
 import pytest
 
 from pendubot import ROOT
 from pendubot import sweep as sw
 
-N = 100
-TOLERANCE = 2 * np.sqrt(2 * 0.9 * 0.1 / N)   # two standard errors of a difference of success rates near 0.9
-MISMATCH_TOLERANCE = 2 * np.sqrt(2 * 0.8 * 0.2 / N)   # the same near 0.8
-SWEEP = """
-title = "tuned design against the LQR on noisy states"
-base = ["@S/lqr_noisy.toml", "@S/lqr_noisy_tuned.toml", "@S/lqg.toml", "@S/lqg_tuned.toml"]
-seed = 99
+DESIGNS = ("lqr_noisy", "lqr_noisy_tuned", "lqg", "lqg_tuned")
+LQRS = {"paper_K": "lqr_noisy", "tuned_K": "lqr_noisy_tuned"}
+NOISE_LEVELS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)   # the README's first table
+MISMATCH_LEVELS = (1e-5, 1e-3)                       # its second table
+STATED_RATIO = {1e-5: (3.6, 3.6)}                    # (low, high) of the README's "3.6 times", "4.6 to 5.6 times"
+STATED_RATIO.update({level: (4.6, 5.6) for level in NOISE_LEVELS[1:]})
+ROUNDING = 0.05                                      # the README's figures have two significant digits
+PAPERS_LQG_WORSE = {"noise": (3e-4, 1e-3, 3e-3), "mass_errors": MISMATCH_LEVELS}   # where its table has it lower
+Z_LIMIT = -2.0
+
+SAMPLES = {  # name -> (sweep seed, draws, noise levels, mass errors): those of the README's two sweeps
+    "noise": (2027, 500, NOISE_LEVELS, False),              # scenarios/sweeps/lqg_tuned_noise.toml
+    "mass_errors": (2028, 200, MISMATCH_LEVELS, True),      # scenarios/sweeps/lqg_tuned_mismatch.toml
+}
+
+
+def sweep_text(seed, draws, levels, masses, tuned="@S/lqg_tuned.toml"):
+    text = f"""
+title = "tuned design against the LQR on noisy states (the README's sample)"
+base = ["@S/lqr_noisy.toml", "@S/lqr_noisy_tuned.toml", "@S/lqg.toml", "{tuned}"]
+seed = {seed}
+timeout_s = 60
+
+[axes.noise_variance]
+values = [{", ".join(repr(level) for level in levels)}]
+set = ["noise.variance1", "noise.variance2", "noise.variance3", "noise.variance4"]
+
 [monte_carlo]
-runs = %d
+runs = {draws}
 seeds = ["noise.seed"]
-""" % N
-MASSES = """
+"""
+    if masses:
+        text += """
 [monte_carlo.parameters]
 "plant.m1" = { distribution = "uniform", relative = 0.25 }
 "plant.m2" = { distribution = "uniform", relative = 0.25 }
 """
+    return text.replace("@S", str(ROOT / "scenarios"))
 
 
-def run_sample(folder, text):
+def run_sample(folder, text, draws):
+    """{(base, noise variance): {draw: (success, RMS torque)}} of the sweep `text`, run on the batch engine."""
     path = folder / "sample.toml"
-    path.write_text(text.replace("@S", str(ROOT / "scenarios")))
+    path.write_text(text)
     result = sw.run_sweep(path, out_dir=folder / "out", workers=0, progress=False, plots=False,
                           log=lambda message: None)
     rows = result.table.to_pylist()
-    out = {}
-    for base in ("lqr_noisy", "lqr_noisy_tuned", "lqg", "lqg_tuned"):
-        mine = [r for r in rows if r["base"] == base]
-        assert len(mine) == N and all(r["verified"] is not False for r in mine)
-        out[base] = (np.mean([r["success"] for r in mine]), np.median([r["metric.rms_u"] for r in mine]))
-    return out
+    verified = [r["verified"] for r in rows]
+    assert set(verified) <= {"", "identical"} and "identical" in verified, set(verified)
+    cells = {}
+    for r in rows:
+        cells.setdefault((r["base"], r["axis.noise_variance"]), {})[r["draw"]] = (bool(r["success"]),
+                                                                                  float(r["metric.rms_u"]))
+    assert all(sorted(cell) == list(range(draws)) for cell in cells.values()), "a draw is missing"
+    return cells
 
 
-SAMPLES = {"nominal": (SWEEP, TOLERANCE), "mass_errors": (SWEEP + MASSES, MISMATCH_TOLERANCE)}
+def paired(a, b):
+    """(mean of the paired differences of success a - b, its standard error, z) over the common draws."""
+    d = np.array([a[k][0] - b[k][0] for k in sorted(a)], dtype=float)
+    mean = float(d.mean())
+    se = float(d.std(ddof=1) / math.sqrt(len(d)))
+    z = mean / se if se > 0 else 0.0   # no discordant draw: the rates are equal
+    return mean, se, z
 
 
-@pytest.fixture(scope="module", params=list(SAMPLES))
-def sample(request, tmp_path_factory):
-    """(the sample's rates and torques per design, its tolerance): at nominal masses and with mass errors."""
-    text, tolerance = SAMPLES[request.param]
-    return run_sample(tmp_path_factory.mktemp(request.param), text), tolerance
+def median_torque(cell):
+    return float(np.median([torque for _, torque in cell.values()]))
 
 
-@pytest.mark.parametrize("lqr", ["lqr_noisy", "lqr_noisy_tuned"], ids=["paper_K", "tuned_K"])
-def test_the_tuned_lqg_succeeds_as_often_as_the_lqr_on_noisy_states_at_a_quarter_of_the_torque(sample, lqr):
-    designs, tolerance = sample
-    tuned_rate, tuned_torque = designs["lqg_tuned"]
-    lqr_rate, lqr_torque = designs[lqr]
-    assert tuned_rate >= lqr_rate - tolerance, (tuned_rate, lqr_rate, tolerance)
-    assert lqr_torque >= 4 * tuned_torque, (lqr_torque, tuned_torque)
+@pytest.fixture(scope="module")
+def samples(tmp_path_factory):
+    """samples(name) -> {(base, noise variance): {draw: (success, RMS torque)}}, each sample run once per module:
+    "noise" (the README's noise sweep: 500 draws at six levels, 12,000 runs, about 2 min) and "mass_errors" (its
+    mass-error sweep: 200 draws at two levels, 1,600 runs)."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            seed, draws, levels, masses = SAMPLES[name]
+            cache[name] = run_sample(tmp_path_factory.mktemp(name), sweep_text(seed, draws, levels, masses), draws)
+        return cache[name]
+    return get
 
 
-def test_the_papers_lqg_fails_the_same_check(sample):
-    designs, tolerance = sample
-    assert designs["lqg"][0] < designs["lqr_noisy"][0] - tolerance, (designs["lqg"], designs["lqr_noisy"])
+EACH_SAMPLE = pytest.mark.parametrize("name", [pytest.param("noise", marks=pytest.mark.slow), "mass_errors"])
+
+
+@EACH_SAMPLE
+@pytest.mark.parametrize("lqr", LQRS)
+def test_the_tuned_lqg_succeeds_at_least_as_often_as_the_lqr_at_every_level(samples, name, lqr):
+    cells = samples(name)
+    found = {level: paired(cells["lqg_tuned", level], cells[LQRS[lqr], level]) for level in SAMPLES[name][2]}
+    worse = {level: result for level, result in found.items() if result[2] < Z_LIMIT}
+    assert not worse, f"{name}: the tuned LQG balances less often than the LQR ({lqr}) at (mean difference, " \
+                      f"standard error, z): {worse}"
+
+
+@EACH_SAMPLE
+def test_the_papers_lqg_fails_the_same_check(samples, name):
+    cells = samples(name)
+    found = {level: paired(cells["lqg", level], cells["lqr_noisy", level]) for level in PAPERS_LQG_WORSE[name]}
+    assert all(z < Z_LIMIT for _, _, z in found.values()), found
+
+
+@pytest.mark.slow
+def test_the_torque_ratio_is_the_readmes(samples):
+    cells = samples("noise")
+    ratios = {level: median_torque(cells["lqr_noisy", level]) / median_torque(cells["lqg_tuned", level])
+              for level in NOISE_LEVELS}
+    outside = {level: round(r, 3) for level, r in ratios.items()
+               if not STATED_RATIO[level][0] - ROUNDING <= r <= STATED_RATIO[level][1] + ROUNDING}
+    assert not outside, f"RMS torque ratio LQR (paper's K) / tuned LQG outside the README's: {outside}"
+    for level in NOISE_LEVELS:   # the LQR with the tuned K uses more torque still
+        assert median_torque(cells["lqr_noisy_tuned", level]) >= median_torque(cells["lqr_noisy", level]), level
