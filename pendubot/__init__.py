@@ -18,3 +18,23 @@ SOURCE_ROOT = ROOT if CHECKOUT else PACKAGE_DIR / "src"
 SOURCE_PACKAGE = "" if CHECKOUT else "pendubot.src."
 # Where `pendubot build` writes by default: the checkout's fmus/ and cross-check/, else the current folder's.
 BUILD_ROOT = ROOT if CHECKOUT else Path(".")
+
+
+class _CheckoutSources:
+    """Finds the checkout's plant_src/, controller_src/ and fmu_runtime/ as top-level packages when nothing else on
+    the path does: an editable install maps only what the wheel has (pendubot), so a command or test run outside
+    the checkout's folder would not find them. Last on sys.meta_path; a checkout only."""
+    NAMES = ("fmu_runtime", "plant_src", "controller_src")
+
+    @classmethod
+    def find_spec(cls, name, path=None, target=None):
+        if name not in cls.NAMES:
+            return None
+        from importlib.machinery import PathFinder
+        return PathFinder.find_spec(name, [str(ROOT)])
+
+
+if CHECKOUT:
+    import sys as _sys
+    if not any(getattr(f, "__name__", "") == "_CheckoutSources" for f in _sys.meta_path):
+        _sys.meta_path.append(_CheckoutSources)

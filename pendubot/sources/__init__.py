@@ -13,30 +13,11 @@ pendubot.src.fmu_runtime (pyproject.toml's package-dir), and this package hands 
 Only the plain modules are here (standard library only, no pythonfmu); an adapter is imported by its name in this
 checkout or installation, pendubot.build.bundle.FmuSource.adapter_module.
 """
-import importlib.util
 import sys
 
-from pendubot import CHECKOUT, ROOT
+from pendubot import CHECKOUT
 
-SOURCE_PACKAGES = ("fmu_runtime", "plant_src", "controller_src")
-
-
-def _checkout_packages():
-    """The checkout's plant_src/, controller_src/ and fmu_runtime/ as top-level packages. An editable install maps
-    only what the wheel has (pendubot), so outside the checkout's folder they are not on the path: each is then
-    loaded from the checkout (its submodules are found through its __path__), not sys.path extended."""
-    for name in SOURCE_PACKAGES:
-        if name in sys.modules or importlib.util.find_spec(name) is not None:
-            continue
-        spec = importlib.util.spec_from_file_location(name, ROOT / name / "__init__.py",
-                                                      submodule_search_locations=[str(ROOT / name)])
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-
-
-if CHECKOUT:
-    _checkout_packages()
+if CHECKOUT:   # found on the path, or by pendubot's finder of the checkout's folders
     from controller_src import (pendubot_adaptive_kalman, pendubot_ekf, pendubot_kalman, pendubot_kalman_defaults,
                                 pendubot_lqr, pendubot_modes, pendubot_noise, pendubot_sums, pendubot_swing_up)
     from plant_src import pendubot_dynamics
