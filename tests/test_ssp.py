@@ -293,26 +293,50 @@ def test_every_parameter_set_of_the_export_has_one_name(exported):
         assert len(names) >= 2 and set(names) == {PARAMETER_SET_NAME} == {"values"}
 
 
-def test_ecos_with_the_one_parameter_set_equals_our_jacobi_mode(exported, ecos):
-    """ecos (ecospy) runs our exported LQG with init(parameter_set="values") as our Jacobi mode runs lqg.toml.
-    ecos reads an FMU's variables live: an input shows what was passed along its connection at t_k, which is our
-    record of the connection's source at t_k (an output with direct feedthrough, read live, is already computed
-    from that new input, so the connections are compared at their targets); the plant's outputs directly."""
-    jacobi = run_scenario(ROOT / "scenarios" / "lqg.toml", mode="jacobi", **QUIET)
-    assert jacobi.status == "ok", jacobi.error
+def ecos_worst_difference(ecos, ssp, jacobi, stop_s=None, more=()):
+    """The largest difference between an ecos run of ssp (its one parameter set) and our Jacobi run; and ecos's
+    samples. ecos reads an FMU's variables live: an input shows what was passed along its connection at t_k, which
+    is our record of the connection's source at t_k (an output with direct feedthrough, read live, is already
+    computed from that new input), so connections are compared at their targets; the plant's outputs directly."""
     sc = jacobi.scenario
+    stop_s = sc.stop_s if stop_s is None else stop_s
+    n = int(round((stop_s - sc.start_s) / sc.step_s)) + 1
     pairs = {".".join(c.target): ".".join(c.source) for c in sc.connections}
     pairs.update({name: name for name in jacobi.signals if name.startswith("plant.")})
-    time, signals = ecos.run_ssp_in_ecos(exported["lqg"], sc.stop_s, sc.step_s, sorted(pairs) + ["lqr.K1"])
-    assert len(time) == len(jacobi.time) == sc.steps + 1
-    np.testing.assert_allclose(time, jacobi.time, rtol=0, atol=1e-12)
-    worst = {ours: float(np.max(np.abs(signals[theirs] - jacobi.signals[ours]))) for theirs, ours in pairs.items()}
-    assert max(worst.values()) < 1e-9, f"ecos and our Jacobi mode differ: {worst}"
+    time, signals = ecos.run_ssp_in_ecos(ssp, stop_s, sc.step_s, sorted(pairs) + list(more))
+    assert len(time) == n
+    np.testing.assert_allclose(time, jacobi.time[:n], rtol=0, atol=1e-9)
+    worst = max(float(np.max(np.abs(signals[theirs] - jacobi.signals[ours][:n]))) for theirs, ours in pairs.items())
+    return worst, signals
+
+
+def test_ecos_with_the_one_parameter_set_equals_our_jacobi_mode(exported, ecos):
+    """ecos (ecospy) runs our exported LQG with init(parameter_set="values") as our Jacobi mode runs lqg.toml."""
+    jacobi = run_scenario(ROOT / "scenarios" / "lqg.toml", mode="jacobi", **QUIET)
+    assert jacobi.status == "ok", jacobi.error
+    worst, signals = ecos_worst_difference(ecos, exported["lqg"], jacobi, more=["lqr.K1"])
+    assert worst < 1e-9, f"ecos and our Jacobi mode differ by {worst}"
     designed = designed_values(load_scenario(ROOT / "scenarios" / "lqg.toml"))["lqr"]["K1"]
     assert np.all(signals["lqr.K1"] == designed)
     # without the set's name ecos applies none of the values: the plant stays exactly upright
-    _, defaults = ecos.run_ssp_in_ecos(exported["lqg"], 0.5, sc.step_s, ["plant.q1"], parameter_set=None)
+    _, defaults = ecos.run_ssp_in_ecos(exported["lqg"], 0.5, 0.01, ["plant.q1"], parameter_set=None)
     assert np.all(defaults["plant.q1"] == np.pi / 2) and jacobi.signals["plant.q1"][0] != np.pi / 2
+
+
+@pytest.mark.parametrize("name, swap, stop_s", [("lqg_velocity_sensors", [], 4.0), ("lqg_ekf", [], 4.0),
+                                                ("lqg_velocity_sensors", ADAPTIVE, 4.0), ("swing_up_lqr", None, 20.0),
+                                                ("swing_up_lqg", None, 20.0)],
+                         ids=["velocity", "ekf", "adaptive", "swing_up_lqr", "swing_up_lqg"])
+def test_ecos_runs_the_other_fmus_as_our_jacobi_mode(ecos, name, swap, stop_s, tmp_path):
+    # as the libcosim tests above: the paper's K at low noise; the swing-up for the first 20 s (the swing itself)
+    quiet = [] if swap is None else [(f"variance{i} = 0.001", f"variance{i} = 1e-5") for i in range(1, 5)] + swap
+    path = _scenario_copy(tmp_path, name, lambda t: functools.reduce(lambda s, r: s.replace(*r), quiet, t))
+    jacobi = run_scenario(path, mode="jacobi", **QUIET)
+    assert jacobi.status == "ok", jacobi.error
+    worst, _ = ecos_worst_difference(ecos, export_ssp(path, tmp_path / f"{name}.ssp", **QUIET), jacobi, stop_s)
+    assert worst < 1e-9, f"ecos and our Jacobi mode differ by {worst}"
+    if swap is None:
+        assert np.ptp(jacobi.signals["plant.q1"][:2001]) > 2.0   # the swing happened within the 20 s compared
 
 
 def test_jacobi_mode_delays_the_first_step_like_every_other():

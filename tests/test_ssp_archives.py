@@ -310,3 +310,11 @@ def test_component_names_with_dots_or_spaces_run_under_legal_names(lqr_ssp, tmp_
     for signal, values in original.signals.items():
         inst, _, var = signal.partition(".")
         assert np.array_equal(result.signals[f"{legal[inst]}.{var}"], values), signal
+
+
+# --- 7. an archive as a runnable Scenario ---------------------------------------------------------------------------
+def test_import_ssp_takes_overrides_like_load_scenario(lqr_ssp, tmp_path):
+    scenario = import_ssp(lqr_ssp, extract_dir=tmp_path / "x", overrides={"lqr.K1": -50.0}, **QUIET)
+    assert scenario.components["lqr"].values["K1"] == -50.0 and scenario.path == lqr_ssp
+    with pytest.raises(ScenarioError, match="unknown component 'ctl'"):
+        import_ssp(lqr_ssp, extract_dir=tmp_path / "y", overrides={"ctl.K1": -50.0}, **QUIET)

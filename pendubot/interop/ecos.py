@@ -45,7 +45,7 @@ def ecos_available():
 
 def run_ssp_in_ecos(ssp_file, stop_s, step_s, variables, parameter_set=PARAMETER_SET_NAME, log_level="warn"):
     """Run ssp_file from t = 0 to stop_s in steps of step_s with the named parameter set; return (time in s,
-    {"inst.var": array}) with n + 1 samples for n steps. variables: Real variables "inst.var"."""
+    {"inst.var": array}) with n + 1 samples for n steps. variables: Real or Integer variables "inst.var"."""
     EcosLib, EcosSimulation = _load()
     EcosLib.set_log_level(log_level)
     steps = round(stop_s / step_s)
@@ -57,15 +57,15 @@ def run_ssp_in_ecos(ssp_file, stop_s, step_s, variables, parameter_set=PARAMETER
         if not sim.init(0.0, parameter_set=parameter_set):
             raise EcosError(f"ecos could not initialize {ssp_file} with parameter set {parameter_set!r}: "
                             f"{EcosLib.get_last_error()}")
-        names = {v: v.replace(".", "::", 1) for v in variables}   # ecos names a variable "inst::var"
+        getters = {v: _getter(sim, v) for v in variables}
         samples = {v: np.empty(steps + 1) for v in variables}
         time = np.empty(steps + 1)
         for k in range(steps + 1):
             if k:
                 sim.step(1)
             time[k] = sim.get_time()
-            for v, ident in names.items():
-                samples[v][k] = sim.get_real(ident)
+            for v, get in getters.items():
+                samples[v][k] = get()
         sim.terminate()
     except EcosError:
         raise
@@ -74,3 +74,14 @@ def run_ssp_in_ecos(ssp_file, stop_s, step_s, variables, parameter_set=PARAMETER
     finally:
         sim.free()
     return time, samples
+
+
+def _getter(sim, name):
+    """A function reading the variable "inst.var" (ecos names it "inst::var") as a float: Real, else Integer."""
+    ident = name.replace(".", "::", 1)
+    try:
+        sim.get_real(ident)
+        return lambda: sim.get_real(ident)
+    except Exception:
+        sim.get_integer(ident)   # raises with ecos's message when it is neither
+        return lambda: float(sim.get_integer(ident))

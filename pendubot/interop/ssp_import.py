@@ -34,19 +34,23 @@ def _remove_temp_dirs():
         shutil.rmtree(d, ignore_errors=True)
 
 
-def import_ssp(ssp_file, extract_dir=None, warn=print, limits=None):
+def import_ssp(ssp_file, extract_dir=None, warn=print, limits=None, overrides=None):
     """Read an .ssp archive into a Scenario that run_scenario runs (FMUs from the archive's resources/).
 
     extract_dir: where the FMUs are written (default: a temporary folder removed when Python exits; a folder made
     here is removed again if the import fails). limits: ssp_archive.ArchiveLimits (default: 1 GiB in all, a
-    ratio of 200 for members of 1 MiB or more). Values come from the components' parameter bindings (inline or
-    .ssv files; in order, later bindings win, as SSP says; libcosim applies only the first, so more than one gives
-    a warning); the step from the OSP FixedStepAlgorithm annotation; title, mode, record and metrics from our
-    org.pendubot.scenario annotation when present (else: the system's name, sampled-data, every output, none).
+    ratio of 200 for members of 1 MiB or more). overrides: {"inst.var": value} over the bound values, as
+    load_scenario takes them (`--set`; inst is the instance name in the run).
+    Values come from the components' parameter bindings (inline or .ssv files; in order, later bindings win, as
+    SSP says; libcosim applies only the first, so more than one gives a warning); the step from the OSP
+    FixedStepAlgorithm annotation; title, mode, record and metrics from our org.pendubot.scenario annotation when
+    present (else: the system's name, sampled-data, every output, none).
     A component name that is not an instance name of a run (letters, digits, '_', not starting with a digit;
     SSP allows any, e.g. 'ctl.lqr' or 'my plant') runs under a legal one ('ctl_lqr', 'my_plant'), with a warning.
     What the runner cannot express is refused with ScenarioError: nested systems, signal dictionaries,
-    connections to system connectors, transformations, parameter mappings."""
+    connections to system connectors, transformations, parameter mappings. Every mistake in the archive raises
+    ScenarioError (ssp_archive.ArchiveError for its paths, links, sizes), one line naming the archive and the
+    member; a fault of the machine (a full disk) raises EnvironmentFault."""
     ssp_file = Path(ssp_file)
     folder = Path(extract_dir) if extract_dir is not None else None
     made = folder is None or not folder.exists()
@@ -54,7 +58,7 @@ def import_ssp(ssp_file, extract_dir=None, warn=print, limits=None):
         if folder is None:
             folder = Path(tempfile.mkdtemp(prefix=f"pendubot_ssp_{ssp_file.stem}_"))
         with SspArchive(ssp_file, limits) as archive:
-            scenario = _Import(archive, folder, warn).scenario()
+            scenario = _Import(archive, folder, warn).scenario(overrides)
     except BaseException as exc:
         if made and folder is not None:
             shutil.rmtree(folder, ignore_errors=True)
@@ -75,7 +79,7 @@ class _Import:
     def error(self, message):
         return ScenarioError(f"{self.where}: {message}")
 
-    def scenario(self):
+    def scenario(self, overrides=None):
         archive = self.archive
         root = validate_ssd(archive, archive.read(archive.resolve(SSD_NAME, "the system structure")))
         system = root.find("ssd:System", NSMAP)
@@ -89,7 +93,7 @@ class _Import:
         ours = root.find(f"ssd:Annotations/ssc:Annotation[@type='{PB_ANNOTATION}']/{{{PB_NS}}}Scenario", NSMAP)
         if ours is not None:
             self._our_annotation(ours, data)
-        return scenario_from_file(TomlFile(archive.path, "", data, ScenarioError, lines={}))
+        return scenario_from_file(TomlFile(archive.path, "", data, ScenarioError, lines={}), overrides)
 
     def _our_annotation(self, ours, data):
         data["title"] = ours.get("title", data["title"])
