@@ -163,6 +163,11 @@ def test_installed_a_file_in_the_current_folder_wins_over_the_shipped_one(venv, 
     assert ", 51 points," in run.stdout, run.stdout   # the local file's 0.5 s, not the shipped 4 s
 
 
+def test_installed_pendubot_exports_a_shipped_scenario_by_its_short_name(venv, tmp_path):
+    _ok(_pendubot(venv, ["export-ssp", "lqg", "-o", "lqg.ssp"], tmp_path))
+    assert "SystemStructure.ssd" in zipfile.ZipFile(tmp_path / "lqg.ssp").namelist()
+
+
 def test_installed_an_unknown_name_is_one_line_and_exit_2(venv, tmp_path):
     done = _pendubot(venv, ["run", "no_such_scenario"], tmp_path)
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
