@@ -12,7 +12,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("pendubot", "fmu_runtime", "plant_src", "controller_src")
-INSTALLED_SOURCES = "pendubot.src."   # an installed package's copy of the FMU sources: pendubot.src.plant_src = plant_src
+INSTALLED_SOURCES = "pendubot.src."   # an installed package's copy of the FMU sources (pendubot.src.plant_src)
 
 
 def modules(root=ROOT):
