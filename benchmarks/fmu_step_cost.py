@@ -17,13 +17,13 @@ from pathlib import Path
 
 import fmpy
 
-from controller_src import pendubot_kalman as kf
-from controller_src import pendubot_kalman_defaults as kd
-from controller_src import pendubot_lqr as lqr
-from controller_src import pendubot_noise as noise
 from pendubot import FMU_DIR
 from pendubot.fmi.harness import FmuHarness
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import pendubot_dynamics as dyn
+from pendubot.sources import pendubot_kalman as kf
+from pendubot.sources import pendubot_kalman_defaults as kd
+from pendubot.sources import pendubot_lqr as lqr
+from pendubot.sources import pendubot_noise as noise
 
 STEP_S = 0.01
 INPUTS = {  # model -> (input names, inputs at step k)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller_src.pendubot_modes import PAPER_LQR_P
+from pendubot.sources.pendubot_modes import PAPER_LQR_P
 
 LEVELS = (0.01, 0.02, 0.04, 0.08, 0.16, 0.32, 0.64)
 DIRECTIONS = 60
