@@ -12,7 +12,7 @@ import_graph = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(import_graph)
 
 # lowest first: a module may import its own layer and the layers below it, never one above
-LAYERS = (("fmu_runtime", "plant_src", "controller_src"),
+LAYERS = (("fmu_runtime", "plant_src", "controller_src"),   # the host reaches these through pendubot.sources only
           ("pendubot", "pendubot.atomic", "pendubot.provenance", "pendubot.model"),
           ("pendubot.fmi", "pendubot.build"),
           ("pendubot.cosim",),
@@ -45,3 +45,10 @@ def test_the_fmu_sources_import_nothing_of_the_host():
     for module, targets in EDGES.items():
         if layer(module) == 0:
             assert not [t for t in targets if t.startswith("pendubot")], module
+
+
+def test_the_host_reaches_the_fmu_sources_only_through_pendubot_sources():
+    """An installed package has no top-level plant_src, controller_src or fmu_runtime (pendubot.sources)."""
+    direct = {module: sorted(t for t in targets if layer(t) == 0) for module, targets in EDGES.items()
+              if layer(module) > 0 and module != "pendubot.sources"}
+    assert {module: targets for module, targets in direct.items() if targets} == {}
