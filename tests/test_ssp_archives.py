@@ -13,9 +13,12 @@ Real archives, written here with zipfile from a real export; real FMUs from fmus
 """
 import copy
 import json
+import os
 import shutil
 import stat
 import struct
+import subprocess
+import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -318,3 +321,29 @@ def test_import_ssp_takes_overrides_like_load_scenario(lqr_ssp, tmp_path):
     assert scenario.components["lqr"].values["K1"] == -50.0 and scenario.path == lqr_ssp
     with pytest.raises(ScenarioError, match="unknown component 'ctl'"):
         import_ssp(lqr_ssp, extract_dir=tmp_path / "y", overrides={"ctl.K1": -50.0}, **QUIET)
+
+
+def test_a_process_that_imports_and_runs_an_archive_leaves_its_tmpdir_as_it_was(lqr_ssp, tmp_path):
+    """With TMPDIR set for a whole process: a refused import, then an import and a run; at exit the folder holds
+    what it held before (nothing)."""
+    tmpdir = tmp_path / "tmpdir"
+    tmpdir.mkdir()
+    bad = repack(lqr_ssp, tmp_path / "bad.ssp", extra=[("./SystemStructure.ssd", b"<x/>")])
+    script = tmp_path / "run_archive.py"
+    script.write_text(f"""
+from pendubot.cosim.scenario import ScenarioError
+from pendubot.interop.ssp_import import import_ssp
+from pendubot.run.runner import run_scenario
+try:
+    import_ssp({str(bad)!r})
+except ScenarioError as exc:
+    print("refused:", exc)
+result = run_scenario(import_ssp({str(lqr_ssp)!r}), warn=lambda m: None)
+print("samples:", len(result.time))
+""")
+    before = sorted(tmpdir.iterdir())
+    env = dict(os.environ, TMPDIR=str(tmpdir))
+    done = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "refused:" in done.stdout and "samples: 401" in done.stdout, done.stdout
+    assert sorted(tmpdir.iterdir()) == before == []

@@ -24,6 +24,7 @@ from pendubot.interop.ssp_format import (FMU_TYPE, NSMAP, PARAMETER_SET_TYPE, PB
 
 INSTANCE_NAME = re.compile(r"[A-Za-z_]\w*")      # a scenario's instance names (pendubot.cosim.scenario)
 VARIABLE_NAME = re.compile(r"[\w.\[\]]+")        # the variable part of "inst.variable" in a scenario
+COMPONENT_METRICS = ("plant", "estimate", "measured", "supervisor")   # [metrics] keys that name a component
 
 _TEMP_DIRS = []
 
@@ -101,7 +102,8 @@ class _Import:
         data["record"] = [self._reference(r.get("variable")) for r in ours.iterfind(f"{{{PB_NS}}}Record")]
         metrics = ours.find(f"{{{PB_NS}}}Metrics")
         if metrics is not None and metrics.text:
-            data["metrics"] = {key: self._reference(value) if key == "torque" else self.names.get(value, value)
+            data["metrics"] = {key: self._reference(value) if key == "torque" else
+                               self.names.get(value, value) if key in COMPONENT_METRICS else value
                                for key, value in json.loads(metrics.text).items()}
 
     def _reference(self, text):
