@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pendubot.errors import PendubotError
-from pendubot.interop.ssp_format import PARAMETER_SET_NAME
+from pendubot.interop.ssp_format import PARAMETER_SET_NAME, validate_ssp
 
 
 class EcosError(PendubotError, RuntimeError):
@@ -46,6 +46,7 @@ def ecos_available():
 def run_ssp_in_ecos(ssp_file, stop_s, step_s, variables, parameter_set=PARAMETER_SET_NAME, log_level="warn"):
     """Run ssp_file from t = 0 to stop_s in steps of step_s with the named parameter set; return (time in s,
     {"inst.var": array}) with n + 1 samples for n steps. variables: Real or Integer variables "inst.var"."""
+    validate_ssp(ssp_file)   # our checks first (ScenarioError): ecos unpacks the archive itself
     EcosLib, EcosSimulation = _load()
     EcosLib.set_log_level(log_level)
     steps = round(stop_s / step_s)

@@ -41,17 +41,20 @@ def run_ssp_in_libcosim(ssp_file, stop_s, step_s=None, variables=None, log_level
 
     step_s: the communication step (None: the SSP's OSP FixedStepAlgorithm annotation). variables: names
     "inst.var" (Real or Integer; None: every output of every component). One sample per communication point,
-    t0 ... stop_s (n + 1 samples for n steps). Raises LibcosimError with libcosim's message on any failure."""
+    t0 ... stop_s (n + 1 samples for n steps). Raises LibcosimError with libcosim's message on any failure, and
+    ScenarioError (before libcosim sees it) for an archive validate_ssp refuses."""
     from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy._internal import get_last_error_message
 
+    from pendubot.interop.ssp_format import osp_step, validate_ssp
+
     log_output_level(getattr(CosimLogLevel, log_level.upper()))
+    root = validate_ssp(ssp_file)   # our checks first: libcosim unpacks the archive itself, without size limits
     if step_s is None:
-        from pendubot.interop.ssp_format import osp_step, read_ssd_tree
-        step_s = osp_step(read_ssd_tree(ssp_file))
+        step_s = osp_step(root)
     step_ns = _nanoseconds(step_s, "step_s")
     try:
         execution = CosimExecution.from_ssp_file(str(ssp_file), step_size=step_ns)

@@ -1,10 +1,12 @@
-"""The SSP 1.0 archives we write and read: namespaces and names, the checks of validate_ssp (the schema, the inline
-parameter sets, what libcosim needs beyond the schema), and reading SystemStructure.ssd.
+"""The SSP 1.0 archives we write and read: namespaces and names, and the checks of validate_ssp / validate_ssd (the
+schema, the inline parameter sets, what libcosim needs beyond the schema) on the bytes of SystemStructure.ssd.
 
 Schema validation: fmpy's read_ssd validates SystemStructure.ssd against SystemStructureDescription.xsd, but
 that schema admits the content of ssd:ParameterValues as lax xs:any (XML Schema 1.0 cannot say more), so the
-inline ssv:ParameterSet would go unchecked; validate_ssp also validates each of them against
-SystemStructureParameterValues.xsd.
+inline ssv:ParameterSet would go unchecked; validate_ssd also validates each of them against
+SystemStructureParameterValues.xsd. The SSD is read once from the archive (ssp_archive.SspArchive, which checks
+the archive's paths and sizes first), and the element tree that was validated is the one returned, so the
+document that is used is the document that was checked.
 """
 from lxml import etree
 
@@ -85,11 +87,6 @@ def validate_tree(root, schema_file):
 
 def _one_line(exc):
     return " ".join(str(exc).split())
-
-
-def read_ssd_tree(ssp_file):
-    """The root element of the archive's SystemStructure.ssd (validated: validate_ssp)."""
-    return validate_ssp(ssp_file)
 
 
 def osp_step(root):
