@@ -11,8 +11,8 @@ ScenarioError, naming the archive, the member and what to change):
   '..' part; two names that are the same path after normalisation ('./X' and 'X', 'a//b' and 'a/b') are refused;
 - no symbolic links;
 - limits (ArchiveLimits): the uncompressed sizes add up to at most `total_bytes` (default 1 GiB), and a member of
-  at least `ratio_from_bytes` (1 MiB) expands at most `ratio` (200) times its compressed size (our FMUs: about
-  2-3; a zero-filled file: about 1000). Extraction counts the bytes it writes against the same limits and the
+  at least `ratio_from_bytes` (1 MiB) expands at most `ratio` (200) times its compressed size (an FMU in our
+  exports: 1, an FMU's members 2-4, our SSD 12; a zero-filled file: about 1000). Extraction counts the bytes it writes against the same limits and the
   member's declared size, so a central directory that understates a size cannot get more written.
 Paths the SSD names (component sources, parameter binding sources) are URI references relative to the SSD at
 the root; `resolve` percent-decodes them and applies the same rules, and the result must be a member.
