@@ -310,6 +310,7 @@ def test_interrupted_sweep_resumes_without_redoing_finished_runs(tmp_path):
     path, out = write_sweep(tmp_path, SMALL), tmp_path / "out"
     first = sw.run_sweep(path, out_dir=out, workers=0, limit=3, progress=False, plots=False)
     assert first.table.num_rows == 3 and not first.complete
+    first_parts = {p.name: p.read_bytes() for p in (out / "parts").glob("*.parquet")}
     before = {r["run_id"]: r for r in sw.read_rows(out / "parts").values()}
     with pytest.raises(sw.SweepError, match="already holds 3 finished run"):
         sw.run_sweep(path, out_dir=out, workers=0, progress=False)
@@ -319,7 +320,8 @@ def test_interrupted_sweep_resumes_without_redoing_finished_runs(tmp_path):
     for run_id, row in before.items():   # untouched: same wall time and finish stamp, not rerun
         assert after[run_id]["finished_at"] == row["finished_at"] and after[run_id]["wall_s"] == row["wall_s"]
     assert [r["index"] for r in done.table.to_pylist()] == list(range(8))
-    assert len(list((out / "parts").glob("*.parquet"))) == 1   # compacted
+    # the part files stay as written (never rewritten into one, never deleted): a damaged one costs only its runs
+    assert {p.name: p.read_bytes() for p in (out / "parts").glob("*.parquet") if p.name in first_parts} == first_parts
     again = sw.run_sweep(path, out_dir=out, workers=0, resume=True, progress=False, plots=False)
     assert again.runs_done_now == 0 and DETERMINISTIC(again.table).equals(DETERMINISTIC(done.table))
     metadata = pq.read_table(out / "results.parquet").schema.metadata

@@ -1,11 +1,14 @@
 """`pendubot sweep` (pendubot/cli.py calls add_arguments and cmd_sweep)."""
 import argparse
+import signal
 import sys
+import threading
+from contextlib import contextmanager
 
-from pendubot.cosim.scenario import ScenarioError
+from pendubot.errors import EXIT_INTERRUPTED, PendubotError, describe_os_error
 from pendubot.sweep.chunks import DEFAULT_CHUNK
+from pendubot.sweep.executors import CONNECT_TIMEOUT_S
 from pendubot.sweep.run import ENGINES, run_sweep
-from pendubot.sweep.spec import SweepError
 from pendubot.sweep.summary import format_summary
 
 
@@ -16,6 +19,9 @@ def add_arguments(parser):
                              "--dask local: the number of Dask workers")
     parser.add_argument("--dask", metavar="ADDRESS|local", default=None,
                         help="run on Dask distributed: a scheduler address (tcp://host:8786) or 'local'")
+    parser.add_argument("--dask-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
+                        help=f"give up on a Dask scheduler that has not answered within S seconds (default "
+                             f"{CONNECT_TIMEOUT_S:g})")
     parser.add_argument("--out", default=None, help="results folder (default: results/sweeps/<sweep name>)")
     parser.add_argument("--resume", action="store_true", help="continue an interrupted sweep: skip finished runs")
     parser.add_argument("--timeseries", action="store_true", help="also keep every run's time series")
@@ -34,16 +40,42 @@ def cmd_sweep(args):
     """`pendubot sweep`: returns the exit code: 0 every run is recorded (failed runs are results too), 1 runs are
     left to do (--limit), 2 bad input, 130 interrupted (finished runs are kept: --resume)."""
     try:
-        result = run_sweep(args.sweep, out_dir=args.out, workers=args.workers, dask=args.dask, resume=args.resume,
-                           timeseries=args.timeseries or None, progress=True, plots=not args.no_plots,
-                           limit=args.limit, engine=args.engine, chunk_size=args.chunk_size)
+        with sigterm_as_interrupt():
+            result = run_sweep(args.sweep, out_dir=args.out, workers=args.workers, dask=args.dask,
+                               resume=args.resume, timeseries=args.timeseries or None, progress=True,
+                               plots=not args.no_plots, limit=args.limit, engine=args.engine,
+                               chunk_size=args.chunk_size, flags=CLI_FLAGS, dask_timeout_s=args.dask_timeout)
     except KeyboardInterrupt:
-        return 130
-    except (SweepError, ScenarioError) as exc:
+        return EXIT_INTERRUPTED
+    except PendubotError as exc:
         print(f"pendubot sweep: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except OSError as exc:   # a fault of the environment not met where it happens (those name what is kept)
+        print(f"pendubot sweep: {describe_os_error(exc)}", file=sys.stderr)
         return 2
     report(result)
     return 0 if result.complete else 1
+
+
+# what run_sweep's messages call its arguments, from the command line (from Python: the keyword arguments)
+CLI_FLAGS = {"resume": "--resume", "out_dir": "--out", "engine": "--engine {}", "limit": "--limit"}
+
+
+@contextmanager
+def sigterm_as_interrupt():
+    """SIGTERM (`kill PID`) stops the sweep as Ctrl-C does: the finished runs are kept, exit status 130."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def report(result, stream=None):

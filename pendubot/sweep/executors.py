@@ -4,7 +4,9 @@ import os
 import time
 from collections import deque
 
+from pendubot.errors import EnvironmentFault
 from pendubot.run.runner import Failure
+from pendubot.sweep.lifeline import pool_context
 from pendubot.sweep.spec import SweepError
 from pendubot.sweep.worker import failed_row, run_spec, worker_init
 
@@ -56,22 +58,33 @@ class LocalPoolExecutor:
         self._stop(kill=exc[0] is not None)
         return False
 
-    def _new_pool(self):
-        import multiprocessing
+    def _new_pool(self, fn=None):
         from concurrent.futures import ProcessPoolExecutor
-        ctx = multiprocessing.get_context(self.start_method)
-        if self.start_method == "forkserver":
-            ctx.set_forkserver_preload(["pendubot.run.runner"])   # numpy, fmpy: imported once, before any FMU loads
-        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=worker_init)
+        ctx = pool_context(self.start_method, fn)   # workers do not run the caller's __main__ again
+        if self.start_method == "forkserver":   # numpy, fmpy: imported once, before any FMU loads
+            ctx.set_forkserver_preload(["pendubot.run.runner", "pendubot.sweep.forkserver_preload"])
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=worker_init,
+                                        initargs=(os.getpid(),))
         self.started_in_pool = 0
 
-    def _stop(self, kill=False):
+    def _stop(self, kill=False, wait_s=5.0):
+        """Shut the pool down; kill: at once (SIGTERM: the workers remove their FMU folders and exit, also in a hung
+        FMU call; SIGKILL after wait_s for one that does not)."""
         if self.pool is None:
             return
         if kill:
-            for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+            procs = list((getattr(self.pool, "_processes", None) or {}).values())
+            for proc in procs:
                 try:
-                    proc.kill()
+                    proc.terminate()
+                except Exception:
+                    pass
+            deadline = time.perf_counter() + wait_s
+            for proc in procs:
+                try:
+                    proc.join(max(0.0, deadline - time.perf_counter()))
+                    if proc.exitcode is None:
+                        proc.kill()
                 except Exception:
                     pass
         self.pool.shutdown(wait=not kill, cancel_futures=True)
@@ -87,7 +100,7 @@ class LocalPoolExecutor:
                 if inflight:
                     return   # let the pool drain, then start fresh workers
                 self._stop()
-                self._new_pool()
+                self._new_pool(fn)
             isolating = bool(suspects)
             while len(inflight) < (1 if isolating else self.workers) and (suspects or (pending and not isolating)):
                 self.started_in_pool += 1
@@ -95,7 +108,7 @@ class LocalPoolExecutor:
                 future = self.pool.submit(fn, spec)   # may wait for a worker process to start
                 inflight[future] = (spec, time.perf_counter(), isolating)
 
-        self._new_pool()
+        self._new_pool(fn)
         while pending or suspects or inflight:
             fill()
             done, _ = wait(list(inflight), timeout=0.5, return_when=FIRST_COMPLETED)
@@ -129,7 +142,7 @@ class LocalPoolExecutor:
                         (suspects if alone else pending).appendleft(spec)
                 inflight.clear()
                 self._stop(kill=True)
-                self._new_pool()
+                self._new_pool(fn)
             else:   # refill before handing the rows on, so that no worker waits for the part writer
                 fill()
             yield from ready
@@ -138,14 +151,18 @@ class LocalPoolExecutor:
         return self.grace_s if self.grace_s is not None else max(10.0, 0.5 * spec.timeout_s)
 
 
+CONNECT_TIMEOUT_S = 30.0   # a Dask scheduler that does not answer within this is given up
+
+
 class DaskExecutor:
     """dask.distributed: address "local" starts a LocalCluster on this machine (processes, one thread each);
     any other address is a running scheduler ("tcp://host:8786"). A worker that dies is retried by Dask on
     another worker; one that kills workers repeatedly comes back as KilledWorker and is recorded as failed.
     A run that hangs past its timeout plus a grace period is recorded as failed and given up."""
 
-    def __init__(self, address, workers=None, grace_s=None):
+    def __init__(self, address, workers=None, grace_s=None, connect_timeout_s=CONNECT_TIMEOUT_S):
         self.address, self.workers, self.grace_s = address, workers, grace_s
+        self.connect_timeout_s = float(connect_timeout_s)
         self.client = self.cluster = None
 
     def describe(self):
@@ -157,21 +174,51 @@ class DaskExecutor:
         try:
             from distributed import Client, LocalCluster
         except ImportError:
-            raise SweepError("--dask needs dask.distributed: pip install 'pendubot-lqg[dask]'") from None
+            raise SweepError("a sweep on Dask needs dask.distributed: pip install 'pendubot-lqg[dask]'") from None
         if self.address == "local":
             n = max(1, int(self.workers or os.cpu_count() or 1))
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
             self.client = Client(self.cluster)
+            info = self.client.scheduler_info()
         else:
-            try:
-                self.client = Client(self.address, timeout=30)
-            except (OSError, TimeoutError) as exc:
-                raise SweepError(f"--dask {self.address}: cannot reach the scheduler ({exc}); start one with "
-                                 "`dask scheduler` and workers with `dask worker ADDRESS --nthreads 1`") from None
-        info = self.client.scheduler_info()
+            self.client, info = self._connect(Client)
         self.n_workers = len(info.get("workers", {}))
         self.n_threads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()) or 1
         return self
+
+    def _connect(self, Client):
+        """(Client, scheduler info) within connect_timeout_s, a deadline enforced here: Client's own timeout does
+        not cover a peer that accepts the connection and never answers. A connection still trying after the
+        deadline is left to itself (a daemon thread) and closed if it ever succeeds."""
+        import threading
+        box, lock = {}, threading.Lock()
+        limit = self.connect_timeout_s
+        fix = "start one with `dask scheduler` and workers with `dask worker ADDRESS --nthreads 1`"
+
+        def connect():
+            try:
+                client = Client(self.address, timeout=limit)
+                box["answer"] = (client, client.scheduler_info())
+            except Exception as exc:
+                box["error"] = exc
+            with lock:
+                late = box.setdefault("late", False)
+            if late and "answer" in box:
+                box["answer"][0].close()
+
+        thread = threading.Thread(target=connect, name="pendubot-dask-connect", daemon=True)
+        thread.start()
+        thread.join(limit + 1.0)
+        with lock:
+            late = box.setdefault("late", True)
+        if late:
+            raise EnvironmentFault(f"Dask scheduler {self.address}: no answer within {limit:g} s (it accepts connections "
+                                   f"but does not speak Dask, or is stuck); check the address, or {fix}")
+        if "error" in box:
+            exc = box["error"]
+            reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+            raise EnvironmentFault(f"Dask scheduler {self.address}: cannot connect ({reason}); {fix}") from None
+        return box["answer"]
 
     def __exit__(self, *exc):
         if self.client is not None:
@@ -198,7 +245,8 @@ class DaskExecutor:
         try:
             answers = self.client.run(probe, refs)
         except Exception as exc:
-            raise SweepError(f"--dask {self.address}: could not check the workers ({type(exc).__name__}: {exc})")
+            raise SweepError(f"Dask scheduler {self.address}: could not check the workers ({type(exc).__name__}: "
+                             f"{exc})") from None
         for worker, answer in answers.items():
             if "error" in answer:
                 raise SweepError(f"Dask worker {worker}: {answer['error']}; install this project (pip install "
@@ -247,9 +295,9 @@ class DaskExecutor:
             yield from ready
 
 
-def make_executor(workers=None, dask=None):
+def make_executor(workers=None, dask=None, dask_timeout_s=CONNECT_TIMEOUT_S):
     if dask:
-        return DaskExecutor(dask, workers)
+        return DaskExecutor(dask, workers, connect_timeout_s=dask_timeout_s)
     if workers is not None and int(workers) == 0:
         return InlineExecutor()
     return LocalPoolExecutor(workers)

@@ -9,13 +9,14 @@ from pathlib import Path
 
 from pendubot.atomic import replacing
 from pendubot.cosim.scenario import ScenarioError
+from pendubot.errors import EnvironmentFault, PendubotError, describe_os_error
 from pendubot.provenance import provenance
 from pendubot.run.runner import Failure
 from pendubot.sweep.chunks import DEFAULT_CHUNK, make_chunks, run_task
-from pendubot.sweep.executors import make_executor
+from pendubot.sweep.executors import CONNECT_TIMEOUT_S, make_executor
 from pendubot.sweep.expand import expand
 from pendubot.sweep.spec import Sweep, SweepError, load_sweep
-from pendubot.sweep.store import PartWriter, consolidate, read_rows, write_timeseries
+from pendubot.sweep.store import PartWriter, check_out_dir, consolidate, read_rows, save_elsewhere, write_timeseries
 from pendubot.sweep.summary import SweepProgress, summarize, write_summary
 from pendubot.sweep.worker import build_scenario, run_spec, scenario_for
 
@@ -68,8 +69,20 @@ def default_out_dir(sweep_path):
 
 ENGINES = ("auto", "batch", "fmu")
 
+# how the messages name run_sweep's arguments: from Python its keyword arguments; the command line passes its flags
+PYTHON_ARGUMENTS = {"resume": "resume=True", "out_dir": "out_dir=", "engine": 'engine="{}"', "limit": "limit="}
 
-def choose_engines(sweep, specs, engine):
+
+def naming(flags=None):
+    """say(name, value=None): how the caller gives argument name (with value), e.g. "resume=True" or "--resume"."""
+    names = {**PYTHON_ARGUMENTS, **(flags or {})}
+
+    def say(name, value=None):
+        return names[name].format(value) if "{}" in names[name] else names[name]
+    return say
+
+
+def choose_engines(sweep, specs, engine, say=naming()):
     """{base: (engine, why)}: "batch" where the batch engine runs the base exactly as the FMUs would (engine auto or
     batch), else "fmu"; engine "batch" on a base it cannot run is a SweepError."""
     from pendubot.batch.support import unsupported
@@ -80,34 +93,41 @@ def choose_engines(sweep, specs, engine):
         if spec.base in chosen:
             continue
         if engine == "fmu":
-            chosen[spec.base] = ("fmu", "--engine fmu")
+            chosen[spec.base] = ("fmu", say("engine", "fmu"))
             continue
         why = unsupported(build_scenario(spec))
         if why and engine == "batch":
-            raise SweepError(f"{sweep.path}: --engine batch cannot run base {spec.base}: {why}; use --engine auto "
-                             "or fmu")
+            raise SweepError(f"{sweep.path}: {say('engine', 'batch')} cannot run base {spec.base}: {why}; use "
+                             f"{say('engine', 'auto')} or {say('engine', 'fmu')}")
         chosen[spec.base] = ("fmu", why) if why else ("batch", "built only from this project's FMUs")
     return chosen
 
 
-def mark_verification_sample(sweep, specs, engines):
-    """At least 3 (about 1 percent) of the batch engine's runs, drawn with the sweep's seed, are also run on the FMUs
-    and compared bit for bit. Returns their run_ids."""
-    batch = [s for s in specs if engines[s.base][0] == "batch"]
+def mark_verification_sample(sweep, specs, todo, engines, done=None):
+    """At least 3 (about 1 percent) of the batch engine's runs run now, drawn with the sweep's seed, are also run on
+    the FMUs and compared bit for bit: in every invocation, a resumed one too (fewer only if it runs fewer on the
+    batch engine). Returns the run_ids of the sample: these and the runs of earlier invocations that were checked."""
+    batch = [s for s in todo if engines[s.base][0] == "batch"]
     count = min(len(batch), max(3, round(0.01 * len(batch))))
     sample = random.Random(f"verify-{sweep.seed}").sample(batch, count)
     for spec in sample:
         spec.verify = True
-    return sorted(s.run_id for s in sample)
+    current = {s.run_id for s in specs}
+    earlier = {run_id for run_id, row in (done or {}).items() if row.get("verified") and run_id in current}
+    return sorted(earlier | {s.run_id for s in sample})
 
 
 def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, timeseries=None, progress=True,
-              plots=True, limit=None, log=print, executor=None, fn=run_spec, engine="auto", chunk_size=None):
+              plots=True, limit=None, log=print, executor=None, fn=run_spec, engine="auto", chunk_size=None,
+              flags=None, dask_timeout_s=CONNECT_TIMEOUT_S):
     """Run a sweep file. workers: local processes (default: one per core; 0: in this process); dask: a scheduler
-    address or "local"; resume: skip the runs already recorded in out_dir/parts; limit: run at most this many
+    address or "local" (dask_timeout_s: how long to wait for the scheduler's answer); resume: skip the runs already recorded in out_dir/parts; limit: run at most this many
     runs now (the rest later with resume=True); engine: "auto" (the batch engine where it runs the scenario
     exactly, else the FMUs), "batch" or "fmu"; chunk_size: runs per batch-engine task. Returns a SweepResult;
-    raises SweepError before anything runs, and after the sweep if the verification sample found a difference."""
+    raises SweepError before anything runs, and after the sweep if the verification sample found a difference;
+    EnvironmentFault when the results folder cannot be written (before any run) or writing fails (naming where the
+    computed runs are). flags: how messages name the arguments (pendubot.sweep.cli passes the command's flags)."""
+    say = naming(flags)
     t_start = time.perf_counter()
     sweep = load_sweep(sweep_path)
     if timeseries is not None:
@@ -116,24 +136,24 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
     if not specs:
         raise SweepError(f"{sweep.path}: the sweep has no runs")
     check_runs(sweep, specs)
-    engines = choose_engines(sweep, specs, engine)
-    sample = mark_verification_sample(sweep, specs, engines)
+    engines = choose_engines(sweep, specs, engine, say)
     out = Path(out_dir) if out_dir is not None else default_out_dir(sweep.path)
-    out.mkdir(parents=True, exist_ok=True)
-    lock = _lock(out)
+    check_out_dir(out, sweep.timeseries, say("out_dir"))
+    lock = _lock(out, say)
     try:
-        done = read_rows(out / "parts")
+        done = read_rows(out / "parts", log)
         if done and not resume:
             raise SweepError(f"{out}/parts already holds {len(done)} finished run(s) of an earlier sweep; pass "
-                             f"--resume to continue it, or choose another --out (or delete {out})")
+                             f"{say('resume')} to continue it, or give another {say('out_dir')} (or delete {out})")
         current = {s.run_id for s in specs}
         # a run whose worker died (error_kind "crash") is tried again on --resume; every other row is final
         todo = [s for s in specs if s.run_id not in done or done[s.run_id].get("error_kind") == Failure.CRASH.value]
         skipped = len(specs) - len(todo)
         if limit is not None:
             todo = todo[:max(0, int(limit))]
+        sample = mark_verification_sample(sweep, specs, todo, engines, done)
         _write_manifest(out, sweep, specs, engines)
-        executor = executor or make_executor(workers, dask)
+        executor = executor or make_executor(workers, dask, dask_timeout_s)
         note = f" ({sweep.duplicates} identical runs listed once)" if sweep.duplicates else ""
         log(f"{sweep.path.name}: {len(specs)} runs{note}; {skipped} already finished, {len(todo)} to run now "
             f"-> {out}")
@@ -144,17 +164,21 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
             s for s in todo if engines[s.base][0] == "fmu"]
         bar = SweepProgress(sweep.path.stem, len(specs), already=skipped, enabled=progress)
         started = time.perf_counter()
-        _execute(executor, tasks, partial(run_task, fmu=fn), out, bar, log, skipped)
+        _execute(executor, tasks, partial(run_task, fmu=fn), out, bar, log, skipped, say)
         if todo:
             took = time.perf_counter() - started
             log(f"ran {len(todo)} runs in {took:.1f} s ({len(todo) / took:.3g} runs/s)")
-        table = consolidate(out, sweep, specs)
-        verdict = _write_verification(out, table, sample)
-        summary = summarize(table, sweep)
-        files = [out / "results.parquet"] + write_summary(out, summary)
-        if plots and table.num_rows:
-            from pendubot.sweep.plots import make_plots
-            files += make_plots(table, sweep.meta(), out, warn=log)
+        try:
+            table = consolidate(out, sweep, specs, log)
+            verdict = _write_verification(out, table, sample)
+            summary = summarize(table, sweep)
+            files = [out / "results.parquet"] + write_summary(out, summary)
+            if plots and table.num_rows:
+                from pendubot.sweep.plots import make_plots
+                files += make_plots(table, sweep.meta(), out, warn=log)
+        except OSError as exc:
+            raise EnvironmentFault(f"{describe_os_error(exc, 'writing the results')}; every run computed is kept in "
+                                   f"{out / 'parts'}: run again with {say('resume')} to write them") from None
         stale = len(set(done) - current)
         if stale:
             log(f"note: {stale} recorded run(s) in {out}/parts are not part of this sweep any more (kept, not in "
@@ -166,7 +190,7 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
     if verdict["differs"]:
         raise SweepError(f"the batch engine's results differ from the FMUs' in {len(verdict['differs'])} of the "
                          f"{verdict['checked']} runs of the verification sample ({out / 'verification.json'}): "
-                         f"{verdict['differs'][0]}; rerun with --engine fmu, and report it")
+                         f"{verdict['differs'][0]}; rerun with {say('engine', 'fmu')}, and report it")
     if verdict["identical"]:
         log(f"verification: {verdict['identical']} batch-engine runs rerun on the FMUs, identical bit for bit"
             + (f" ({len(verdict['not_compared'])} not compared)" if verdict["not_compared"] else ""))
@@ -187,11 +211,12 @@ def _write_verification(out, table, sample):
     return verdict
 
 
-def _execute(executor, todo, fn, out, bar, log, recorded_before):
+def _execute(executor, todo, fn, out, bar, log, recorded_before, say=naming()):
     """Run todo on the executor, writing each row (and its time series) to out/parts as it comes. On Ctrl-C the
-    rows so far are kept and KeyboardInterrupt is raised again."""
+    rows so far are kept and KeyboardInterrupt is raised again. When writing fails (a full disk), the sweep stops:
+    the rows not written go to a file in the temporary folder, and EnvironmentFault says where everything is."""
     writer = PartWriter(out / "parts")
-    interrupted = False
+    interrupted, failed = False, None
     try:
         if todo:
             with executor:
@@ -199,19 +224,43 @@ def _execute(executor, todo, fn, out, bar, log, recorded_before):
                 for rows in executor.run(todo, fn):
                     for row in rows if isinstance(rows, list) else [rows]:   # a chunk gives a list
                         series = row.pop("_timeseries", None)
-                        if series is not None:
-                            write_timeseries(out, row["run_id"], series)
+                        try:
+                            if series is not None:
+                                write_timeseries(out, row["run_id"], series)
+                        except OSError:
+                            writer.add(row, flush=False)   # the row is kept all the same
+                            raise
                         writer.add(row)
                         bar.update(row)
     except KeyboardInterrupt:
         interrupted = True
+    except PendubotError:   # e.g. a scheduler that does not answer (an EnvironmentFault, an OSError too)
+        raise
+    except OSError as exc:   # writing a part file or a time series
+        failed = exc
     finally:
-        writer.flush()
+        try:
+            writer.flush()
+        except OSError as exc:
+            failed = failed or exc
         bar.close()
+    if failed is not None:
+        raise _unsaved(failed, writer, out, recorded_before, say)
     if interrupted:
         log(f"interrupted: {recorded_before + writer.written} of {bar.total} runs are recorded in {out}/parts; "
-            "run the same command with --resume to finish the others")
+            f"run the same command with {say('resume')} to finish the others")
         raise KeyboardInterrupt
+
+
+def _unsaved(exc, writer, out, recorded_before, say):
+    """The one-line EnvironmentFault of a write that failed mid-sweep, after saving the rows not written."""
+    kept = f"{recorded_before + writer.written} finished runs are kept in {out / 'parts'}"
+    if writer.buffer:
+        elsewhere = save_elsewhere(writer.buffer, out.name)
+        kept += (f", the {len(writer.buffer)} not written there in {elsewhere} (move it into {out / 'parts'})"
+                 if elsewhere else f"; the last {len(writer.buffer)} computed runs could not be written anywhere")
+    return EnvironmentFault(f"{describe_os_error(exc, 'writing the results')}; the sweep stopped: {kept}; then "
+                            f"run again with {say('resume')}")
 
 
 def _write_manifest(out, sweep, specs, engines):
@@ -224,7 +273,7 @@ def _write_manifest(out, sweep, specs, engines):
         tmp.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
 
 
-def _lock(out):
+def _lock(out, say=naming()):
     try:
         import fcntl
     except ImportError:
@@ -234,7 +283,7 @@ def _lock(out):
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         f.close()
-        raise SweepError(f"another sweep is writing to {out}; wait for it or choose another --out") from None
+        raise SweepError(f"another sweep is writing to {out}; wait for it or give another {say('out_dir')}") from None
     return f
 
 

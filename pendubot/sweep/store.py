@@ -15,8 +15,8 @@ NOT_COMPARED = NONDETERMINISTIC_COLUMNS + ENGINE_COLUMNS   # when two results of
 
 
 COLUMN_ORDER = ("run_id", "index", "base", "base_file", "draw", "seed", "axis.", "set.", "design.", "status",
-                "success", "error_kind", "error", "metric.", "steps", "wall_s", "cpu_s", "worker", "worker_peak_rss_mb",
-                "warnings", "finished_at")
+                "outcome", "success", "error_kind", "error", "metric.", "steps", "wall_s", "cpu_s", "worker",
+                "worker_peak_rss_mb", "warnings", "finished_at")
 
 
 def rows_to_table(rows, metadata=None):
@@ -44,9 +44,15 @@ def rows_to_table(rows, metadata=None):
     return pa.table(columns, metadata=metadata)
 
 
-def read_rows(parts_dir):
-    """run_id -> row from every complete part file (a truncated one is skipped with a warning)."""
+DAMAGED = "damaged"   # parts/damaged/: part files that could not be read, moved aside (never deleted)
+
+
+def read_rows(parts_dir, log=None):
+    """run_id -> row from every part file, a later file's row of a run winning. A file in parts/ that cannot be
+    read, or that is no sweep's part file (no run_id column), costs only its own runs: it is moved to
+    parts/damaged/ (never deleted) and said in one line (log, default: stderr); its runs count as not run."""
     import pyarrow.parquet as pq
+    log = log or (lambda message: print(message, file=sys.stderr))
     rows = {}
     parts_dir = Path(parts_dir)
     if not parts_dir.is_dir():
@@ -54,12 +60,68 @@ def read_rows(parts_dir):
     for part in sorted(parts_dir.glob("*.parquet")):
         try:
             table = pq.read_table(part)
+            if "run_id" not in table.column_names:
+                raise ValueError("it has no run_id column: not a part file of a sweep")
+            part_rows = table.to_pylist()
         except Exception as exc:
-            print(f"warning: skipping unreadable part file {part} ({exc})", file=sys.stderr)
+            log(f"warning: part file {part} cannot be read ({_one_line(exc)}); {_set_aside(part)}; its runs count "
+                "as not run")
             continue
-        for row in table.to_pylist():
-            rows[row["run_id"]] = row
+        for row in part_rows:
+            if row.get("run_id") is not None:
+                rows[row["run_id"]] = row
     return rows
+
+
+def _one_line(exc):
+    return " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+
+
+def _set_aside(part):
+    """Move a part file to parts/damaged/ (under a new name if that one is taken); says what was done."""
+    folder = part.parent / DAMAGED
+    try:
+        folder.mkdir(exist_ok=True)
+        dest = folder / part.name
+        if dest.exists():
+            dest = folder / f"{part.stem}-{uuid.uuid4().hex[:8]}{part.suffix}"
+        os.replace(part, dest)
+    except OSError as exc:
+        return f"it could not be moved aside ({_one_line(exc)}), left in place"
+    return f"moved to {dest}"
+
+
+def check_out_dir(out, timeseries=False, name="out_dir="):
+    """Before any run: the results folder, its parts/ (and timeseries/) are folders, created if missing, that this
+    process can write in. Raises EnvironmentFault (one line; name: how the caller gives the folder)."""
+    from pendubot.errors import EnvironmentFault, environment_fault
+    out = Path(out)
+    for folder in [out, out / "parts"] + ([out / "timeseries"] if timeseries else []):
+        if folder.exists() and not folder.is_dir():
+            raise EnvironmentFault(f"the sweep's results folder: {folder} is a file, not a folder; remove it or "
+                                   f"give another {name}")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            probe = folder / f".write-probe-{os.getpid()}"
+            probe.write_bytes(b"")
+            probe.unlink()
+        except OSError as exc:
+            raise environment_fault(exc, f"the sweep's results folder {folder} cannot be written (give another "
+                                         f"{name})") from None
+
+
+def save_elsewhere(rows, name):
+    """Rows that could not be written to parts/: written to a file in the temporary folder instead. Returns its
+    path, or None if that fails too."""
+    import tempfile
+    import pyarrow.parquet as pq
+    path = Path(tempfile.gettempdir()) / f"pendubot-sweep-{name}-unsaved-{uuid.uuid4().hex[:8]}.parquet"
+    try:
+        pq.write_table(rows_to_table(rows), path)
+    except Exception:
+        Path(path).unlink(missing_ok=True)
+        return None
+    return path
 
 
 class PartWriter:
@@ -72,10 +134,10 @@ class PartWriter:
         self.buffer, self.last = [], time.perf_counter()
         self.written = 0
 
-    def add(self, row):
+    def add(self, row, flush=True):
         row["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
         self.buffer.append(row)
-        if len(self.buffer) >= self.max_rows or time.perf_counter() - self.last >= self.flush_s:
+        if flush and len(self.buffer) >= self.max_rows or time.perf_counter() - self.last >= self.flush_s:
             self.flush()
 
     def flush(self):
@@ -107,11 +169,12 @@ def write_timeseries(out_dir, run_id, series):
     return path
 
 
-def consolidate(out_dir, sweep, specs):
+def consolidate(out_dir, sweep, specs, log=None):
     """Write out/results.parquet (atomically): one row per finished run of the current sweep, in run order,
-    inputs taken from the current expansion. Compacts parts/ into one file. Returns the pyarrow Table."""
+    inputs taken from the current expansion. Returns the pyarrow Table. The part files stay as they were written
+    (never rewritten into one, never deleted): a damaged one costs only its own runs."""
     out = Path(out_dir)
-    rows = read_rows(out / "parts")
+    rows = read_rows(out / "parts", log)
     ordered = []
     for spec in specs:
         row = rows.get(spec.run_id)
@@ -126,12 +189,4 @@ def consolidate(out_dir, sweep, specs):
             "pendubot.provenance": json.dumps(provenance())}
     table = rows_to_table(ordered, metadata={k.encode(): v.encode() for k, v in meta.items()})
     _write_parquet_atomic(table, out / "results.parquet")
-    parts = sorted((out / "parts").glob("*.parquet"))
-    if len(parts) > 1:   # keep every row (also of runs no longer in the sweep), in one file
-        # named like PartWriter's files, so that parts written later (a resumed retry) sort after it
-        compact = out / "parts" / f"{_part_prefix()}-compacted-{uuid.uuid4().hex[:8]}.parquet"
-        _write_parquet_atomic(rows_to_table(list(rows.values())), compact)
-        for part in parts:
-            part.unlink(missing_ok=True)
     return table
-

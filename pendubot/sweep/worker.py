@@ -1,6 +1,7 @@
 """The worker: one run of a sweep, every failure caught into its row (also the functions a process pool or a
 Dask worker calls)."""
 import json
+import math
 import os
 import socket
 import threading
@@ -12,6 +13,7 @@ from pendubot.cosim.instances import reusing
 from pendubot.cosim.scenario import ScenarioError, scenario_from_file
 from pendubot.cosim.toml_file import TomlFile
 from pendubot.run.metrics import metric_variables
+from pendubot.run.outcome import judge
 from pendubot.run.runner import Failure, run_scenario, with_metric_record
 from pendubot.sweep.expand import resolve_base
 
@@ -118,15 +120,18 @@ def timing(t0, cpu0, share=1.0):
 
 
 def _outcome(failure, error, metrics):
+    """status, outcome (pendubot.run.outcome, as the runner judges it), success (the outcome's), error_kind, error
+    and the metric.* columns."""
     if failure == Failure.FMU_ERROR and metrics.get("balanced") is False:
         failure = Failure.DIVERGED   # the state had left the balance region before the FMU gave up
-    ok = failure == Failure.NONE
+    status = "ok" if failure == Failure.NONE else "failed"
     # a swing-up succeeds when it ends balanced (swung_up); any other run when it stays balanced throughout
-    success = ok and metrics.get("swung_up", metrics.get("balanced", True))
-    out = {"status": "ok" if ok else "failed", "success": bool(success),
+    outcome = judge(status, metrics)
+    out = {"status": status, "outcome": outcome.value, "success": outcome.success,
            "error_kind": Failure(failure).value, "error": error}
-    for name, value in metrics.items():
-        out[f"metric.{name}"] = bool(value) if isinstance(value, bool) else float(value)
+    for name, value in metrics.items():   # NaN (e.g. fell_at_s of a run that never fell) is null, as in metrics.json
+        value = value if value is None or isinstance(value, bool) else float(value)
+        out[f"metric.{name}"] = None if isinstance(value, float) and math.isnan(value) else value
     return out
 
 
@@ -148,7 +153,10 @@ def _peak_rss_mb():
         return float("nan")
 
 
-def worker_init():
+def worker_init(parent_pid=None):
+    """A local pool worker's start: Ctrl-C is the parent's to handle; leave when the parent dies or on SIGTERM."""
     import signal
+    from pendubot.sweep.lifeline import stay_with_parent
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C and stops the pool
+    stay_with_parent(parent_pid)
 
