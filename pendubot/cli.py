@@ -1,4 +1,7 @@
-"""Command line: `pendubot run | paper | sweep | list | export-ssp | build | design` (see README.md)."""
+"""Command line: `pendubot run | paper | sweep | list | diagram | export-ssp | build | design` (see README.md).
+
+Exit codes: 0 every run reached its goal; 1 a run fell or failed; 2 a usage or input error, or a fault of the
+environment; 130 interrupted (pendubot.errors)."""
 import argparse
 import sys
 from pathlib import Path
@@ -6,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from pendubot import BUILD_ROOT, DATA_ROOT, SCENARIO_DIR, SOURCE_ROOT, __version__
+from pendubot.errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_RUN_FAILED, PendubotError, UsageError
+from pendubot.errors import describe_os_error
 
 
 def cmd_build(args):
@@ -28,38 +33,62 @@ def cmd_design(args):
 
 PAPER_RUNS = (("lqr_nominal", "LQR, no noise"), ("lqr_noisy", "LQR, noisy states (no filter)"),
               ("lqg", "LQG (Kalman + LQR)"), ("lqg_torque_disturbance", "LQG + torque disturbance"))
-TABLE_METRICS = ("balanced", "swung_up", "time_to_balance", "switches", "max_abs_q1", "rms_state",
+TABLE_METRICS = ("time_to_balance", "switches", "max_abs_q1", "rms_state",
                  "rms_estimation_error", "rms_u", "max_abs_u", "integral_u2", "total_variation_u")
 
 
 def _parse_sets(pairs):
+    """--set pairs as {"inst.var": value}: an integer, a float, true/false, or (experiment.mode) a word."""
     values = {}
     for pair in pairs or []:
         key, sep, text = pair.partition("=")
+        key, text = key.strip(), text.strip()
         if not sep or "." not in key:
-            raise ValueError(f"--set {pair!r}: write instance.variable=value, e.g. --set noise.seed=3")
-        try:
-            values[key.strip()] = int(text) if text.strip().lstrip("+-").isdigit() else float(text)
-        except ValueError:
-            raise ValueError(f"--set {pair!r}: the value must be a number") from None
+            raise UsageError(f"--set {pair!r}: write instance.variable=value, e.g. --set noise.seed=3 or "
+                             f"--set experiment.stop_s=600")
+        if text.lower() in ("true", "false"):
+            values[key] = text.lower() == "true"
+        elif key == "experiment.mode":
+            values[key] = text
+        else:
+            try:
+                values[key] = int(text) if text.lstrip("+-").isdigit() else float(text)
+            except ValueError:
+                raise UsageError(f"--set {pair!r}: the value must be a number (or true / false)") from None
     return values
 
 
 def _report(result):
-    print(f"{result.scenario.path.name}: {result.status}, {len(result.time)} points, {result.wall_s:.2f} s wall")
+    """The run's summary line (its outcome), then the files written."""
+    print(f"{result.scenario.path.name}: {result.outcome_text}, {len(result.time)} points, "
+          f"{result.wall_s:.2f} s wall")
     for f in result.files:
         print(f"  wrote {f}")
 
 
+def _warn(message):
+    """The runner's messages: its warnings on stderr; a failure is said by the summary line instead."""
+    if message.startswith("warning"):
+        print(message, file=sys.stderr)
+
+
+def _exit_code(results):
+    return EXIT_OK if all(r.outcome.success for r in results) else EXIT_RUN_FAILED
+
+
 def cmd_run(args):
     from pendubot.run.runner import run_scenario
-    result = run_scenario(args.scenario, out_dir=args.out, overrides=_parse_sets(args.set), plot=args.plot,
-                          progress=sys.stderr.isatty(), mode=args.mode, observers=args.observers)
+    scenario, overrides = args.scenario, _parse_sets(args.set)
+    if str(scenario).lower().endswith(".ssp"):   # an SSP 1.0 archive, ours or another tool's
+        from pendubot.interop.ssp_import import import_ssp
+        scenario = import_ssp(scenario, warn=_warn, overrides=overrides)
+    result = run_scenario(scenario, out_dir=args.out, overrides=overrides, plot=args.plot,
+                          progress=sys.stderr.isatty(), mode=args.mode, observers=args.observers, warn=_warn)
     _report(result)
     for key in TABLE_METRICS:
-        if key in result.metrics:
+        if key in result.metrics and np.isfinite(result.metrics[key]):
             print(f"  {key:22s} {result.metrics[key]:.6g}")
-    return 0 if result.status == "ok" else 1
+    return _exit_code([result])
 
 
 def cmd_paper(args):
@@ -72,21 +101,33 @@ def cmd_paper(args):
         results[name] = run_scenario(SCENARIO_DIR / f"{name}.toml", out_dir=out / name, plot=True)
         _report(results[name])
     files = plots.paper_figures(results["lqr_noisy"], results["lqg"], out)
-    table = {name: {"label": label, "status": results[name].status, **results[name].metrics}
-             for name, label in PAPER_RUNS}
+    table = {name: {"label": label, "status": results[name].status, "outcome": results[name].outcome.value,
+                    **results[name].metrics} for name, label in PAPER_RUNS}
     from pendubot.provenance import provenance
     write_json(out / "metrics_table.json", {"runs": table, "provenance": provenance()})
     print(f"\n{'metric':22s}" + "".join(f"{n:>24s}" for n, _ in PAPER_RUNS))
+    print(f"{'outcome':22s}" + "".join(f"{results[n].outcome.value:>24s}" for n, _ in PAPER_RUNS))
     for key in TABLE_METRICS:
         print(f"{key:22s}" + "".join(f"{float(table[n].get(key, float('nan'))):24.4g}" for n, _ in PAPER_RUNS))
     for f in files + [out / "metrics_table.json"]:
         print(f"wrote {f}")
-    return 0 if all(r.status == "ok" for r in results.values()) else 1
+    return _exit_code(results.values())
 
 
 def cmd_export_ssp(args):
     from pendubot.interop.ssp_export import export_ssp
     out = export_ssp(args.scenario, args.out, overrides=_parse_sets(args.set))
+    print(f"wrote {out}")
+
+
+def cmd_diagram(args):
+    """The scenario's block diagram (the paper's Figure 5 for scenarios/lqg.toml), drawn from its wiring."""
+    from dataclasses import replace
+    from pendubot.cosim.scenario import load_scenario
+    from pendubot.run.diagram import block_diagram
+    scenario = load_scenario(args.scenario)
+    scenario = replace(scenario, mode=args.mode or scenario.mode)
+    out = block_diagram(scenario, args.output or f"{scenario.path.stem}_block_diagram.png")
     print(f"wrote {out}")
 
 
@@ -105,12 +146,8 @@ def cmd_animate(args):
               file=sys.stderr)
         return 2
     supervisor = args.supervisor if f"{args.supervisor}.mode" in series else None
-    try:
-        out = animate(series, args.output or csv_path.with_name("animation.gif"), args.plant, supervisor,
-                      args.speed, args.fps)
-    except ValueError as exc:   # a speed or frame rate that is not positive
-        print(f"pendubot animate: {exc}", file=sys.stderr)
-        return 2
+    out = animate(series, args.output or csv_path.with_name("animation.gif"), args.plant, supervisor, args.speed,
+                  args.fps)
     print(f"wrote {out}")
     return 0
 
@@ -139,14 +176,17 @@ def main(argv=None, observers=()):
     p.add_argument("--write-defaults", action="store_true",
                    help="regenerate controller_src/pendubot_kalman_defaults.py (then run `pendubot build`)")
     p.set_defaults(func=cmd_design)
-    p = sub.add_parser("run", help="run one scenario file")
-    p.add_argument("scenario", help="a scenario TOML file, e.g. scenarios/lqg.toml")
+    p = sub.add_parser("run", help="run one scenario file or SSP archive")
+    p.add_argument("scenario", help="a scenario TOML file (scenarios/lqg.toml, or a shipped name: lqg), or an SSP "
+                                    "1.0 archive (lqg.ssp)")
     p.add_argument("--out", default=None, help="folder for timeseries.csv, metrics.json and plots")
     p.add_argument("--plot", action="store_true", help="also write PNG figures (needs --out)")
-    p.add_argument("--set", action="append", metavar="INST.VAR=VALUE", help="override a parameter or start value")
+    p.add_argument("--set", action="append", metavar="INST.VAR=VALUE",
+                   help="override a parameter or start value, or the experiment (experiment.stop_s=600)")
     p.add_argument("--mode", choices=("sampled-data", "jacobi"), default=None, help="override experiment.mode")
     p.set_defaults(func=cmd_run)
-    p = sub.add_parser("paper", help="the paper's comparison: all shipped scenarios, Figures 4-9, metrics table")
+    p = sub.add_parser("paper", help="the paper's comparison: runs lqr_nominal, lqr_noisy, lqg and "
+                       "lqg_torque_disturbance; writes Figures 4-9 (5: the block diagram of lqg) and a metrics table")
     p.add_argument("--out", default="results/paper")
     p.set_defaults(func=cmd_paper)
     p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive (libcosim, other SSP tools)")
@@ -154,6 +194,13 @@ def main(argv=None, observers=()):
     p.add_argument("-o", "--out", required=True, help="the .ssp file to write")
     p.add_argument("--set", action="append", metavar="INST.VAR=VALUE", help="override a parameter or start value")
     p.set_defaults(func=cmd_export_ssp)
+    p = sub.add_parser("diagram", help="draw a scenario's block diagram (its components and connections, in "
+                       "evaluation order) as a PNG")
+    p.add_argument("scenario", help="a scenario TOML file, e.g. scenarios/lqg.toml")
+    p.add_argument("-o", "--output", default=None,
+                   help="the PNG to write (default: <scenario name>_block_diagram.png in this folder)")
+    p.add_argument("--mode", choices=("sampled-data", "jacobi"), default=None, help="override experiment.mode")
+    p.set_defaults(func=cmd_diagram)
     from pendubot.sweep import cli as sweep_cmd
     p = sub.add_parser("sweep", help="run a sweep file (grids, Monte Carlo) in parallel; one Parquet row per run")
     sweep_cmd.add_arguments(p)
@@ -173,16 +220,24 @@ def main(argv=None, observers=()):
     args.observers = list(observers)
     if getattr(args, "plot", False) and not args.out:
         parser.error("--plot needs --out DIR")
-    from pendubot.cosim.master import SimulationError
-    from pendubot.cosim.scenario import ScenarioError
     try:
-        return args.func(args) or 0
-    except (ScenarioError, SimulationError, ValueError, FileNotFoundError) as exc:
+        return args.func(args) or EXIT_OK
+    except PendubotError as exc:   # a mistake of input or a fault of the environment: one line, no traceback
         print(f"pendubot {args.command}: {exc}", file=sys.stderr)
-        return 2
+        return exc.exit_code
+    except OSError as exc:
+        print(f"pendubot {args.command}: {describe_os_error(exc)}", file=sys.stderr)
+        return EXIT_INPUT
+    except BrokenPipeError:   # the reader of stdout went away (`| head`): nothing left to say to it
+        sys.stdout = None
+        return EXIT_RUN_FAILED
+    except MemoryError:
+        print(f"pendubot {args.command}: out of memory; make the run smaller (a larger experiment.step_s, a "
+              f"shorter stop_s, fewer recorded variables) or free memory", file=sys.stderr)
+        return EXIT_INPUT
     except KeyboardInterrupt as exc:
         print(f"pendubot {args.command}: {exc or 'interrupted'}", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

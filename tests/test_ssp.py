@@ -351,3 +351,21 @@ def test_jacobi_mode_delays_the_first_step_like_every_other():
     tau_of_y = -x @ K
     np.testing.assert_allclose(s["lqr.tau"][1:], tau_of_y[:-1], rtol=0, atol=1e-9)
     assert abs(s["lqr.tau"][0] - tau_of_y[0]) > 1e-2
+
+
+def test_pendubot_run_runs_an_archive_as_its_scenario(exported, tmp_path, capsys):
+    """`pendubot run X.ssp` (before: no command ran an .ssp archive): the same outcome, metrics and exit code as
+    the scenario file it was exported from, --set reaching the experiment and the components alike."""
+    from pendubot.cli import main
+    argv = ["--set", "experiment.stop_s=1", "--set", "noise.seed=5"]
+    assert main(["run", str(exported["lqg"]), "--out", str(tmp_path / "ssp"), *argv]) == 0
+    assert main(["run", str(ROOT / "scenarios" / "lqg.toml"), "--out", str(tmp_path / "toml"), *argv]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("lqg.ssp: balanced, 101 points") and out[0].split(",")[:2] == \
+        [line for line in out if line.startswith("lqg.toml")][0].replace("lqg.toml", "lqg.ssp").split(",")[:2]
+    ssp, toml = (json.loads((tmp_path / k / "metrics.json").read_text()) for k in ("ssp", "toml"))
+    assert ssp["metrics"] == toml["metrics"] and ssp["outcome"] == toml["outcome"] == "balanced"
+    damaged = tmp_path / "damaged.ssp"
+    damaged.write_bytes(exported["lqg"].read_bytes()[:1000])
+    assert main(["run", str(damaged)]) == 2
+    assert "not a readable .ssp (zip) archive" in capsys.readouterr().err

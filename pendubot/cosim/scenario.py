@@ -102,13 +102,19 @@ class Scenario:
 
 
 def load_scenario(path, overrides=None):
-    """Parse and check a scenario file. overrides: {"inst.var": value} applied over [components.*.values]."""
+    """Parse and check a scenario file. overrides: {"inst.var": value} applied over [components.*.values], and
+    {"experiment.key": value} over [experiment] (start_s, stop_s, step_s, mode)."""
     file = TomlFile.read(resolve(path), ScenarioError, "`pendubot list` shows the shipped scenarios")
     return scenario_from_file(file, overrides)
 
 
 def scenario_from_file(file, overrides=None):
     """The Scenario of a TomlFile (file.data is checked against schema.SCENARIO and left unchanged)."""
+    overrides = dict(overrides or {})
+    experiment = {key.partition(".")[2]: overrides.pop(key) for key in list(overrides)
+                  if key.startswith("experiment.")}
+    if experiment:
+        file = _with_experiment(file, experiment)
     schema.check(file, schema.SCENARIO)
     data = copy.deepcopy(file.data)
     start_s, stop_s, step_s = _times(file, data["experiment"])
@@ -130,6 +136,17 @@ def scenario_from_file(file, overrides=None):
     return Scenario(file.path, data.get("title", file.path.stem), start_s, stop_s, step_s,
                     data["experiment"].get("mode", "sampled-data"), components, connections, record, design, events,
                     metrics, file)
+
+
+def _with_experiment(file, values):
+    """file with values set over its [experiment] table (keys checked against the schema's, by name)."""
+    unknown = sorted(set(values) - set(schema.EXPERIMENT))
+    if unknown:
+        raise ScenarioError(f"--set experiment.{unknown[0]}: the experiment has no key {unknown[0]!r}; its keys: "
+                            f"{', '.join(schema.EXPERIMENT)}")
+    data = copy.deepcopy(file.data)
+    data.setdefault("experiment", {}).update(values)
+    return TomlFile(file.path, file.text, data, file.error_class, lines=file.lines)
 
 
 def _times(file, exp):

@@ -15,17 +15,24 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 
+from pendubot.errors import UsageError  # noqa: E402
 from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS  # noqa: E402
 
 MODE_COLOURS = {0: ("tab:orange", "swinging up"), 1: ("tab:blue", "balancing")}
 
 
 def read_timeseries(path):
-    """{column: list of floats} of a run's timeseries.csv."""
-    with open(path, newline="") as f:
+    """{column: list of floats} of a run's timeseries.csv; a file that is not one raises UsageError."""
+    with open(path, newline="", encoding="utf-8", errors="replace") as f:
         rows = list(csv.reader(f))
+    if not rows or rows[0][:1] != ["time"]:
+        raise UsageError(f"{path} is not a time series of `pendubot run --out` (its first column must be time); "
+                         f"give the results folder or its timeseries.csv")
     header, body = rows[0], rows[1:]
-    return {name: [float(r[i]) for r in body] for i, name in enumerate(header)}
+    try:
+        return {name: [float(r[i]) for r in body] for i, name in enumerate(header)}
+    except (ValueError, IndexError):
+        raise UsageError(f"{path}: a row is not {len(header)} numbers; give an unchanged timeseries.csv") from None
 
 
 def link_points(q1, q2, l1, l2):
@@ -39,8 +46,11 @@ def animate(series, out, plant="plant", supervisor=None, speed=1.0, fps=20, l1=N
     l1 = PAPER_PARAMETERS["l1"] if l1 is None else l1
     l2 = PAPER_PARAMETERS["l2"] if l2 is None else l2
     if not (speed > 0 and fps > 0):
-        raise ValueError(f"speed = {speed} and fps = {fps} must be positive")
+        raise UsageError(f"speed = {speed} and fps = {fps} must be positive")
     time, q1, q2 = series["time"], series[f"{plant}.q1"], series[f"{plant}.q2"]
+    if len(time) < 2:
+        raise UsageError(f"the time series has {len(time)} point(s); an animation needs two or more (the run "
+                         "stopped at its start: see its metrics.json)")
     mode = series.get(f"{supervisor}.mode") if supervisor else None
     step = max(1, round(speed / fps / (time[1] - time[0])))
     frames = range(0, len(time), step)
@@ -59,12 +69,14 @@ def animate(series, out, plant="plant", supervisor=None, speed=1.0, fps=20, l1=N
     tips_x, tips_y = [], []
 
     def draw(k):
-        xs, ys = link_points(q1[k], q2[k], l1, l2)
+        finite = math.isfinite(q1[k]) and math.isfinite(q2[k])
+        xs, ys = link_points(q1[k], q2[k], l1, l2) if finite else ((), ())
         links.set_data(xs, ys)
-        tips_x.append(xs[2])
-        tips_y.append(ys[2])
+        if finite:
+            tips_x.append(xs[2])
+            tips_y.append(ys[2])
         trace.set_data(tips_x[-60:], tips_y[-60:])
-        text = f"t = {time[k]:5.1f} s"
+        text = f"t = {time[k]:5.1f} s" + ("" if finite else "  (angles not finite)")
         if mode is not None:
             colour, name = MODE_COLOURS.get(int(mode[k]), ("k", "?"))
             links.set_color(colour)

@@ -35,9 +35,8 @@ def compute_metrics(scenario, time, signals):
             out[f"rms_{s}"] = float(np.sqrt(np.mean(v ** 2)))
             out[f"max_abs_{s}"] = float(np.max(np.abs(v)))
         out["rms_state"] = float(np.sqrt(np.mean(sum(v ** 2 for v in dev.values()))))
-        limit = float(m.get("balance_limit_rad", BALANCE_LIMIT_RAD))
-        finite = all(np.all(np.isfinite(v)) for v in dev.values())
-        out["balanced"] = bool(finite and out["max_abs_q1"] <= limit and out["max_abs_q2"] <= limit)
+        if "supervisor" not in m:   # a swing-up starts hanging down: swung_up judges it, not balanced
+            out.update(balance_metrics(time, dev, float(m.get("balance_limit_rad", BALANCE_LIMIT_RAD))))
         if "estimate" in m:
             errs = [signals[f"{m['estimate']}.{s}"] - signals[f"{p}.{s}"] for s in PLANT_ORDER]
             for s, e in zip(PLANT_ORDER, errs):
@@ -49,10 +48,18 @@ def compute_metrics(scenario, time, signals):
         u = signals[m["torque"]]
         held = u[:-1]  # u_k is held over [t_k, t_k + h]
         out["integral_u2"] = float(np.sum(held ** 2) * h)
-        out["rms_u"] = float(np.sqrt(np.mean(held ** 2)))
+        out["rms_u"] = float(np.sqrt(np.mean(held ** 2))) if len(held) else float("nan")   # no step taken
         out["max_abs_u"] = float(np.max(np.abs(u)))
         out["total_variation_u"] = float(np.sum(np.abs(np.diff(u))))
     return out
+
+
+def balance_metrics(time, dev, limit):
+    """balanced: every state finite and both angles within limit of upright at every recorded point;
+    fell_at_s: the first time they were not (NaN when balanced)."""
+    outside = ~np.isfinite(sum(dev.values())) | (np.abs(dev["q1"]) > limit) | (np.abs(dev["q2"]) > limit)
+    fell = bool(np.any(outside))
+    return {"balanced": not fell, "fell_at_s": float(time[np.argmax(outside)]) if fell else float("nan")}
 
 
 def swing_up_metrics(scenario, time, signals):
