@@ -25,6 +25,18 @@ class UsageError(PendubotError, ValueError):
     """A value given on the command line or to a Python function that cannot be used (names what to pass)."""
 
 
+class UnknownName(UsageError, KeyError):
+    """A name (a variable, a component) that is not there; the message lists what is."""
+
+    def __str__(self):   # KeyError's own would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class FmuError(PendubotError, RuntimeError):
+    """An FMU refused a call or failed (the message names the FMU, the call and the FMU's own log text)."""
+    exit_code = EXIT_RUN_FAILED
+
+
 class EnvironmentFault(PendubotError, OSError):
     """The machine refused what the package needed (disk, permissions, memory, a process, a network peer)."""
 

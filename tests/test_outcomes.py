@@ -190,7 +190,9 @@ def test_every_error_the_package_reports_is_a_pendubot_error():
     from pendubot.cosim.scenario import ScenarioError
     from pendubot.interop.libcosim import LibcosimError
     from pendubot.sweep.spec import SweepError
-    for error in (ProxyError, SimulationError, ScenarioError, LibcosimError, SweepError, runner.RunTimeout):
+    from pendubot.interop.ssp_archive import ArchiveError
+    for error in (ProxyError, SimulationError, ScenarioError, LibcosimError, SweepError, runner.RunTimeout,
+                  ArchiveError):
         assert issubclass(error, PendubotError), error
     assert SimulationError.exit_code == EXIT_RUN_FAILED and ScenarioError.exit_code == EXIT_INPUT
 
@@ -202,3 +204,19 @@ def test_the_command_prints_one_line_and_no_traceback_in_a_real_process(tmp_path
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == EXIT_INPUT and done.stdout == ""
     assert one_line(done.stderr).startswith("pendubot run: the output folder")
+
+
+def test_the_harness_reports_mistakes_as_pendubot_errors(tmp_path):
+    """FmuHarness's refusals (an unknown variable, a second step size) are PendubotErrors that still are the
+    KeyError and ValueError they were, with a message that lists what there is."""
+    from pendubot import FMU_DIR
+    from pendubot.errors import UnknownName, UsageError
+    from pendubot.fmi.harness import FmuHarness
+    with FmuHarness(FMU_DIR / "LqrGain.fmu") as fmu:
+        fmu.initialize()
+        with pytest.raises(UnknownName) as caught:
+            fmu.get("K9")
+        assert isinstance(caught.value, KeyError) and str(caught.value).startswith("LqrGain.fmu has no variable 'K9'")
+        assert fmu.step(0.01)
+        with pytest.raises(UsageError):
+            fmu.step(0.02)

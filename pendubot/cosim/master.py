@@ -22,14 +22,13 @@ from pendubot.cosim.instances import Instance
 from pendubot.cosim.scenario import ScenarioError
 from pendubot.cosim.values import implausible, value_problem
 from pendubot.fmi import values as fmi_values
-from pendubot.errors import EXIT_RUN_FAILED, PendubotError
+from pendubot.errors import FmuError
 from pendubot.fmi.instance import Status
 
 
 
-class SimulationError(PendubotError, RuntimeError):
-    """An FMU returned an error: names the FMU, the call, the time and the FMU's own log text."""
-    exit_code = EXIT_RUN_FAILED
+class SimulationError(FmuError):
+    """An FMU returned an error during a run: names the FMU, the call, the time and the FMU's own log text."""
 
 
 class Master:

@@ -10,7 +10,7 @@
 Works with any FMI 2.0 co-simulation FMU (fmpy's FMU2Slave underneath). Time comes from an integer step
 counter, t = start + k * step. A refused call is a status, not an exception: initialize, set, do_step and
 terminate return the FMI status code (0 OK ... 3 Error) and the FMU's messages say why. After an fmi2Fatal the
-harness stops calling the instance: set/get raise RuntimeError, do_step returns 4, close() leaks it.
+harness stops calling the instance: set/get raise FmuError (a RuntimeError), do_step returns 4, close() leaks it.
 """
 import math
 import shutil
@@ -19,6 +19,7 @@ from pathlib import Path
 
 from fmpy import extract, read_model_description
 
+from pendubot.errors import FmuError, UnknownName, UsageError
 from pendubot.fmi import values as fmi_values
 from pendubot.fmi.instance import FmuInstance, Status
 
@@ -35,7 +36,7 @@ class FmuHarness:
             # extracting again would overwrite a shared library that is loaded in this process
             found = read_model_description(str(unzip_dir)).guid
             if found != self.description.guid:
-                raise ValueError(f"{unzip_dir} holds another FMU (guid {found}, not {self.description.guid}); "
+                raise UsageError(f"{unzip_dir} holds another FMU (guid {found}, not {self.description.guid}); "
                                  "pass an empty folder or the folder this FMU was extracted to")
         # our own folder (not fmpy's mkdtemp), so that it is removed again when extracting or instantiating fails
         self.unzip_dir = tempfile.mkdtemp(prefix=f"pendubot_{self.path.stem}_") if self._own_dir else str(unzip_dir)
@@ -87,11 +88,11 @@ class FmuHarness:
         try:
             return self.variables[name]
         except KeyError:
-            raise KeyError(f"{self.path.name} has no variable {name!r}; it has {sorted(self.variables)}") from None
+            raise UnknownName(f"{self.path.name} has no variable {name!r}; it has {sorted(self.variables)}") from None
 
     def _check_alive(self):
         if self.fatal:
-            raise RuntimeError(f"{self.path.name} failed with fmi2Fatal ({self.errors()[-1:]}); the instance is gone, "
+            raise FmuError(f"{self.path.name} failed with fmi2Fatal ({self.errors()[-1:]}); the instance is gone, "
                                "and calling it could crash the process")
 
     def set(self, **values):
@@ -111,7 +112,7 @@ class FmuHarness:
         if self.step_size is None:
             self.step_size = step_size
         elif not math.isclose(step_size, self.step_size, rel_tol=0, abs_tol=1e-15):
-            raise ValueError("FmuHarness keeps one step size (time from an integer counter); use do_step for others")
+            raise UsageError("FmuHarness keeps one step size (time from an integer counter); use do_step for others")
         self.last_status = self.do_step(self.time, step_size)
         if self.last_status == Status.OK:
             self.step_count += 1
