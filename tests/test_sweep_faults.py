@@ -5,6 +5,7 @@ sweep. Real sweeps of shipped scenarios, in this process (workers=0) unless said
 import errno
 import json
 import os
+from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -208,8 +209,10 @@ def test_the_outcome_of_failed_and_swing_up_rows():
     from pendubot.sweep.worker import Failure, _outcome
     assert _outcome(Failure.NONE, "", {"balanced": False, "swung_up": True})["outcome"] == "swung up and balanced"
     assert _outcome(Failure.NONE, "", {"balanced": False, "swung_up": False})["outcome"] == "did not swing up"
-    failed = _outcome(Failure.FMU_ERROR, "x", {"balanced": False})
-    assert (failed["outcome"], failed["success"], failed["error_kind"]) == ("failed", False, "diverged")
+    for fell in ({"balanced": False}, {"fell_at_s": 0.0}, {"balanced": False, "fell_at_s": 1.5}):
+        failed = _outcome(Failure.FMU_ERROR, "x", fell)
+        assert (failed["outcome"], failed["success"], failed["error_kind"]) == ("failed", False, "diverged")
+    assert _outcome(Failure.FMU_ERROR, "x", {"balanced": True, "fell_at_s": float("nan")})["error_kind"] == "fmu_error"
     assert _outcome(Failure.NONE, "", {"rms_u": float("nan")})["metric.rms_u"] is None   # null, as in metrics.json
 
 
@@ -228,3 +231,34 @@ def test_a_resumed_sweep_verifies_at_least_3_runs_too(tmp_path):
     assert len(now) == 3 and set(before) <= set(verified(done.table))
     verdict = json.loads((out / "verification.json").read_text())
     assert verdict["checked"] == verdict["identical"] == 6 and sorted(verdict["sample"]) == sorted(before + now)
+
+
+def test_a_real_full_disk_mid_sweep_loses_no_run(tmp_path):
+    """The same on a real file system that fills up: a 48 kB tmpfs as --out, mounted in a user and mount namespace
+    of its own (`unshare -rm`; skipped where that is not allowed)."""
+    import shutil
+    import subprocess
+    import sys
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode:
+        pytest.skip("unshare -rm (a user and mount namespace) is not available here")
+    sweep, mnt, spare = tmp_path / "many.toml", tmp_path / "mnt", tmp_path / "spare"
+    sweep.write_text(SMALL.replace("runs = 2", "runs = 75"))   # 300 runs
+    mnt.mkdir()
+    spare.mkdir()
+    pendubot = Path(sys.executable).with_name("pendubot")
+    script = (f"mount -t tmpfs -o size=48k tmpfs {mnt} && TMPDIR={spare} {pendubot} sweep {sweep} --workers 0 "
+              f"--engine fmu --out {mnt}/out --no-plots; echo rc=$?; "
+              f"{sys.executable} -c 'import sys; from pendubot.sweep import read_rows; "
+              f"print(\"recorded\", len(read_rows(sys.argv[1])))' {mnt}/out/parts")
+    done = subprocess.run(["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True, timeout=600)
+    assert "Traceback" not in done.stderr, done.stderr
+    assert "rc=2" in done.stdout, (done.stdout, done.stderr)
+    line = done.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"pendubot sweep: writing the results to {mnt}/out/parts: ") and "[errno 28]" in line
+    recorded = int(done.stdout.split("recorded ")[1].split()[0])
+    unsaved = list(spare.glob("pendubot-sweep-out-unsaved-*.parquet"))
+    assert len(unsaved) == 1, line
+    elsewhere = pq.read_table(unsaved[0]).num_rows
+    assert (f"the sweep stopped: {recorded} finished runs are kept in {mnt}/out/parts, the {elsewhere} not written "
+            f"there in {unsaved[0]}") in line
+    assert elsewhere > 0 and recorded + elsewhere < 300   # (how many fit before the disk is full varies)

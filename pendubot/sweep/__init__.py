@@ -49,17 +49,22 @@ scenario (path and text) and of everything the sweep sets. Seeds and parameter d
 keyed by (sweep seed, draw index, target name), so they do not depend on the worker count or the backend, and
 adding a target or a grid value never changes the others' draws.
 
-Results: out/parts/*.parquet, written as runs finish (at least once a second), consolidated at the end into
-out/results.parquet (atomically), one row per run: run_id, index, base, base_file, draw, seed, axis.*, set.*,
-design.*, status ("ok" | "failed"), success (ok and stayed balanced), error_kind (timeout | diverged | fmu_error |
-crash | exception), error, metric.*, steps, wall_s, cpu_s, worker, worker_peak_rss_mb, warnings, finished_at.
+Results: out/parts/*.parquet, written as runs finish (at least once a second) and never rewritten (one that cannot
+be read is moved to parts/damaged/ and costs only its runs), consolidated at the end into out/results.parquet
+(atomically), one row per run: run_id, index, base, base_file, draw, seed, axis.*, set.*, design.*, status ("ok" |
+"failed"), outcome (pendubot.run.outcome, as the runner judges it), success (the outcome's), error_kind (timeout |
+diverged | fmu_error | crash | exception), error, metric.*, steps, wall_s, cpu_s, worker, worker_peak_rss_mb,
+warnings, finished_at.
 Every column except wall_s, cpu_s, worker, worker_peak_rss_mb and finished_at is the same for any worker count or
 backend. A failed run (an FMU error, a diverged state, a timeout, a crashed worker, any Python exception) is recorded
 with its error and never stops the others. --resume skips every run_id already in parts/, except runs whose
 worker died (error_kind "crash"), which it tries again.
 
-Execution: the submitting process checks everything and computes each distinct design once (python-control);
-workers (a local process pool, or Dask distributed) only load the scenario, set the values and run the master.
+Execution: the submitting process checks everything (also that the results folder can be written) and computes
+each distinct design once (python-control); workers (a local process pool, or Dask distributed) only load the
+scenario, set the values and run the master. The pool's workers never run the caller's __main__ again (a script
+without an `if __name__ == "__main__":` guard works) and exit when the sweep process dies, however it dies
+(pendubot.sweep.lifeline).
 """
 from pendubot.sweep.cli import main
 from pendubot.sweep.executors import DaskExecutor, InlineExecutor, LocalPoolExecutor, make_executor

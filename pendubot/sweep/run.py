@@ -216,7 +216,7 @@ def _execute(executor, todo, fn, out, bar, log, recorded_before, say=naming()):
     rows so far are kept and KeyboardInterrupt is raised again. When writing fails (a full disk), the sweep stops:
     the rows not written go to a file in the temporary folder, and EnvironmentFault says where everything is."""
     writer = PartWriter(out / "parts")
-    interrupted, failed = False, None
+    interrupted, failed, writing = False, None, out / "parts"
     try:
         if todo:
             with executor:
@@ -226,10 +226,12 @@ def _execute(executor, todo, fn, out, bar, log, recorded_before, say=naming()):
                         series = row.pop("_timeseries", None)
                         try:
                             if series is not None:
+                                writing = out / "timeseries"
                                 write_timeseries(out, row["run_id"], series)
                         except OSError:
                             writer.add(row, flush=False)   # the row is kept all the same
                             raise
+                        writing = out / "parts"
                         writer.add(row)
                         bar.update(row)
     except KeyboardInterrupt:
@@ -242,25 +244,27 @@ def _execute(executor, todo, fn, out, bar, log, recorded_before, say=naming()):
         try:
             writer.flush()
         except OSError as exc:
-            failed = failed or exc
+            failed, writing = (failed, writing) if failed else (exc, out / "parts")
         bar.close()
     if failed is not None:
-        raise _unsaved(failed, writer, out, recorded_before, say)
+        raise _unsaved(failed, writing, writer, out, recorded_before, say)
     if interrupted:
         log(f"interrupted: {recorded_before + writer.written} of {bar.total} runs are recorded in {out}/parts; "
             f"run the same command with {say('resume')} to finish the others")
         raise KeyboardInterrupt
 
 
-def _unsaved(exc, writer, out, recorded_before, say):
-    """The one-line EnvironmentFault of a write that failed mid-sweep, after saving the rows not written."""
+def _unsaved(exc, writing, writer, out, recorded_before, say):
+    """The one-line EnvironmentFault of a write to folder `writing` that failed mid-sweep, after saving the rows
+    not written."""
     kept = f"{recorded_before + writer.written} finished runs are kept in {out / 'parts'}"
     if writer.buffer:
         elsewhere = save_elsewhere(writer.buffer, out.name)
         kept += (f", the {len(writer.buffer)} not written there in {elsewhere} (move it into {out / 'parts'})"
                  if elsewhere else f"; the last {len(writer.buffer)} computed runs could not be written anywhere")
-    return EnvironmentFault(f"{describe_os_error(exc, 'writing the results')}; the sweep stopped: {kept}; then "
-                            f"run again with {say('resume')}")
+    doing = "writing the results" if exc.filename else f"writing the results to {writing}"   # pyarrow names none
+    return EnvironmentFault(f"{describe_os_error(exc, doing)}; the sweep stopped: {kept}; then run again with "
+                            f"{say('resume')}")
 
 
 def _write_manifest(out, sweep, specs, engines):

@@ -122,7 +122,9 @@ def timing(t0, cpu0, share=1.0):
 def _outcome(failure, error, metrics):
     """status, outcome (pendubot.run.outcome, as the runner judges it), success (the outcome's), error_kind, error
     and the metric.* columns."""
-    if failure == Failure.FMU_ERROR and metrics.get("balanced") is False:
+    fell_at = metrics.get("fell_at_s")
+    fell = metrics.get("balanced") is False or (fell_at is not None and math.isfinite(fell_at))
+    if failure == Failure.FMU_ERROR and fell:
         failure = Failure.DIVERGED   # the state had left the balance region before the FMU gave up
     status = "ok" if failure == Failure.NONE else "failed"
     # a swing-up succeeds when it ends balanced (swung_up); any other run when it stays balanced throughout
