@@ -375,4 +375,5 @@ def test_command_line_exit_codes_and_report(tmp_path, capsys):
     assert sw.main([str(path), "--workers", "0", "--out", out, "--resume", "--no-plots"]) == 0
     text = capsys.readouterr().out
     assert "8 of 8 runs recorded (6 now, 2 before), 0 failed" in text and "success_rate" in text
+    assert "\noutcomes: balanced 8\n" in text   # pendubot.run.outcome, counted
     assert sw.main([str(tmp_path / "nope.toml"), "--workers", "0"]) == 2

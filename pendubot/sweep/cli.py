@@ -92,6 +92,13 @@ def report(result, stream=None):
     kinds_text = " (" + ", ".join(f"{k}: {n}" for k, n in sorted(kinds.items())) + ")" if kinds else ""
     print(f"{t.num_rows} of {result.runs_total} runs recorded ({result.runs_done_now} now, {result.runs_skipped} "
           f"before), {failed} failed{kinds_text}; {result.wall_s:.1f} s wall", file=stream)
+    if "outcome" in t.column_names:   # pendubot.run.outcome, as the runner reports it
+        counts = {}
+        for outcome in t.column("outcome").to_pylist():
+            outcome = outcome or "not judged (recorded before outcomes)"
+            counts[outcome] = counts.get(outcome, 0) + 1
+        print("outcomes: " + ", ".join(f"{k} {n}" for k, n in sorted(counts.items(), key=lambda kv: -kv[1])),
+              file=stream)
     print(format_summary(result.summary), file=stream)
     for f in result.files:
         print(f"wrote {f}", file=stream)
