@@ -127,8 +127,12 @@ def cmd_diagram(args):
     from pendubot.run.diagram import block_diagram
     scenario = load_scenario(args.scenario)
     scenario = replace(scenario, mode=args.mode or scenario.mode)
-    out = block_diagram(scenario, args.output or f"{scenario.path.stem}_block_diagram.png")
-    print(f"wrote {out}")
+    out = Path(args.output or f"{scenario.path.stem}_block_diagram.png")
+    if out.is_dir():
+        raise UsageError(f"-o {out} is a folder; name the PNG to write, e.g. -o {out / 'diagram.png'}")
+    from pendubot.atomic import writable_folder
+    writable_folder(out.parent, "the diagram's folder")
+    print(f"wrote {block_diagram(scenario, out)}")
 
 
 def cmd_animate(args):

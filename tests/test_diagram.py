@@ -143,3 +143,15 @@ def test_paper_figures_include_figure_5(tmp_path):
     files = plots.paper_figures(noisy, lqg, tmp_path)
     assert [f.name[:4] for f in files] == ["fig4", "fig5", "fig6", "fig7", "fig8", "fig9"]
     assert (tmp_path / "fig5_block_diagram.png").read_bytes()[:8] == PNG
+
+
+def test_an_output_that_cannot_be_written_is_one_line_before_drawing(tmp_path, capsys):
+    lqg = str(SCENARIO_DIR / "lqg.toml")
+    assert main(["diagram", lqg, "-o", str(tmp_path)]) == 2          # a folder
+    assert "is a folder; name the PNG" in capsys.readouterr().err
+    (tmp_path / "file").write_text("")
+    assert main(["diagram", lqg, "-o", str(tmp_path / "file" / "x.png")]) == 2   # a file in the way
+    err = capsys.readouterr().err
+    assert "is a file, not a folder" in err and "Traceback" not in err
+    assert main(["diagram", lqg, "-o", str(tmp_path / "new" / "x.png")]) == 0    # a new folder is made
+    assert (tmp_path / "new" / "x.png").read_bytes()[:8] == PNG

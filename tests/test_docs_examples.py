@@ -210,6 +210,38 @@ def test_the_parser_sees_what_a_reader_sees(tmp_path):
     assert len(problems) == 1 and "precedes no block" in problems[0]
 
 
+def checkout_files():
+    """The checkout's files: git's (committed or not ignored), else every file but environments, results and
+    caches."""
+    if (ROOT / ".git").exists() and shutil.which("git"):
+        listed = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                                capture_output=True, text=True, check=True).stdout.splitlines()
+        yield from (ROOT / name for name in listed if (ROOT / name).is_file())
+        return
+    for path in sorted(ROOT.rglob("*")):
+        parts = path.relative_to(ROOT).parts
+        if path.is_file() and not any(p in IGNORED or p.startswith(".venv") or p.endswith(".egg-info")
+                                      for p in parts):
+            yield path
+
+
+# what citations of files outside the repository looked like (written split, so that this file does not match)
+OUTSIDE = re.compile("|".join(["/wor" + "k/", r"\.\./shar" + "ed", "shared/pap" + "er", "paper/0" + "00_",
+                               r"\bDESIG" + r"N\.md\b"]))
+
+
+def test_no_file_cites_a_file_outside_the_repository():
+    cited = []
+    for path in checkout_files():
+        try:
+            text = path.read_text()
+        except (UnicodeDecodeError, OSError):   # binaries: FMUs, figures, the proxy
+            continue
+        cited += [f"{path.relative_to(ROOT)}:{text.count(chr(10), 0, m.start()) + 1}: {m.group(0)}"
+                  for m in OUTSIDE.finditer(text)]
+    assert cited == [], "cite the paper by its title (README) and the design as docs/design.md"
+
+
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
     """A copy of the checkout with a .venv/bin/ of wrappers around the running interpreter's programs; returns
