@@ -6,7 +6,7 @@ from collections import deque
 
 from pendubot.errors import EnvironmentFault
 from pendubot.run.runner import Failure
-from pendubot.sweep.lifeline import pool_context
+from pendubot.sweep.lifeline import GUARD_MESSAGE, needs_main, pool_context
 from pendubot.sweep.spec import SweepError
 from pendubot.sweep.worker import failed_row, run_spec, worker_init
 
@@ -109,6 +109,8 @@ class LocalPoolExecutor:
                 inflight[future] = (spec, time.perf_counter(), isolating)
 
         self._new_pool(fn)
+        if needs_main(fn):   # the workers run the caller's main module again: they must be able to start
+            self._check_workers_start()
         while pending or suspects or inflight:
             fill()
             done, _ = wait(list(inflight), timeout=0.5, return_when=FIRST_COMPLETED)
@@ -146,6 +148,14 @@ class LocalPoolExecutor:
             else:   # refill before handing the rows on, so that no worker waits for the part writer
                 fill()
             yield from ready
+
+    def _check_workers_start(self):
+        from concurrent.futures.process import BrokenProcessPool
+        try:
+            self.pool.submit(os.getpid).result()
+        except BrokenProcessPool:
+            self._stop(kill=True)
+            raise SweepError(GUARD_MESSAGE) from None
 
     def _grace(self, spec):
         return self.grace_s if self.grace_s is not None else max(10.0, 0.5 * spec.timeout_s)

@@ -38,7 +38,7 @@ def pool_context(start_method, fn=None):
     fn (the function the workers run) needs it (it, or a function it was built from, is defined in __main__)."""
     import multiprocessing
     base = multiprocessing.get_context(start_method)
-    if start_method not in _CONTEXTS or _needs_main(fn):
+    if start_method not in _CONTEXTS or needs_main(fn):
         return base
     return _CONTEXTS[start_method]()
 
@@ -69,13 +69,26 @@ def _contexts():
     return {method: _without_main(getattr(context, name)) for method, name in found.items() if hasattr(context, name)}
 
 
-def _needs_main(fn, depth=0):
+GUARD_MESSAGE = ("the worker processes could not start: the worker function is defined in the main script, so "
+                 "each worker runs that script again, and the script starts the sweep at its top level; put the "
+                 "call under `if __name__ == \"__main__\":`, or define the function in a module")
+
+
+def refuse_in_a_starting_worker():
+    """In a process that multiprocessing is starting (it re-runs the parent's main module): a sweep started from
+    there would start another one in every worker. Raises SystemExit with GUARD_MESSAGE."""
+    import multiprocessing
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise SystemExit(GUARD_MESSAGE)
+
+
+def needs_main(fn, depth=0):
     if fn is None or depth > 3:
         return False
     if getattr(fn, "__module__", None) == "__main__":
         return True
     parts = [getattr(fn, "func", None), *getattr(fn, "args", ()), *getattr(fn, "keywords", {}).values()]
-    return any(callable(p) and _needs_main(p, depth + 1) for p in parts)
+    return any(callable(p) and needs_main(p, depth + 1) for p in parts)
 
 
 @contextmanager

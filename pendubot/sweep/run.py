@@ -14,6 +14,7 @@ from pendubot.provenance import provenance
 from pendubot.run.runner import Failure
 from pendubot.sweep.chunks import DEFAULT_CHUNK, make_chunks, run_task
 from pendubot.sweep.executors import CONNECT_TIMEOUT_S, make_executor
+from pendubot.sweep.lifeline import refuse_in_a_starting_worker
 from pendubot.sweep.expand import expand
 from pendubot.sweep.spec import Sweep, SweepError, load_sweep
 from pendubot.sweep.store import PartWriter, check_out_dir, consolidate, read_rows, save_elsewhere, write_timeseries
@@ -128,6 +129,7 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
     EnvironmentFault when the results folder cannot be written (before any run) or writing fails (naming where the
     computed runs are). flags: how messages name the arguments (pendubot.sweep.cli passes the command's flags)."""
     say = naming(flags)
+    refuse_in_a_starting_worker()
     t_start = time.perf_counter()
     sweep = load_sweep(sweep_path)
     if timeseries is not None:
