@@ -178,9 +178,12 @@ def forkserver_frame():
 
 
 def forkserver_follows_parent(frame):
-    """In the forkserver: SIGTERM when the sweep process dies (Linux); on SIGTERM, remove the folder of its
-    listening socket (multiprocessing's pymp-* folder, which the dead parent can no longer remove) and exit."""
+    """In the forkserver: SIGTERM when the sweep process dies (Linux); on SIGTERM with the parent gone, remove the
+    folder of its listening socket (multiprocessing's pymp-* folder, which the dead parent can no longer remove) and
+    exit. While the parent lives, SIGTERM is ignored: the kernel also sends it when the parent's thread that started
+    the forkserver ends, and the parent goes on using it (and that folder)."""
     import socket
+    parent = os.getppid()
     try:
         with socket.socket(fileno=os.dup(frame.f_locals["listener_fd"])) as listener:
             address = listener.getsockname()
@@ -189,6 +192,8 @@ def forkserver_follows_parent(frame):
     folder = os.path.dirname(address) if isinstance(address, str) and address else None
 
     def on_sigterm(signum, _frame):
+        if os.getppid() == parent and _alive(parent):
+            return
         if folder and os.path.basename(folder).startswith("pymp-"):
             import shutil
             shutil.rmtree(folder, ignore_errors=True)
