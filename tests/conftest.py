@@ -10,6 +10,13 @@ leaving a tier untested):
 | PENDUBOT_REQUIRE_FMI_SIM | fmi-sim (cargo install fmi-sim) | the fmi-sim runs |
 | PENDUBOT_REQUIRE_VALGRIND | valgrind | the memcheck of a whole C-host run |
 | PENDUBOT_REQUIRE_SHARED_LIBPYTHON | a shared libpython of the running Python | the proxy's libpython override |
+| PENDUBOT_REQUIRE_LIBCOSIM | the libcosimpy module | libcosim runs of the exported SSPs |
+| PENDUBOT_REQUIRE_DASK | the distributed module | sweeps on Dask |
+| PENDUBOT_REQUIRE_ECOS | the ecospy module and its library | ecos runs of the exported SSPs |
+
+The last three are Python packages, which their own test files skip on (pytest.importorskip, or any skip whose
+reason names the package): pytest_runtest_makereport below turns such a skip into a failure when the variable is
+set.
 
 Markers (pyproject.toml): `fmu` is given here to every test that uses the FMUs built from the sources (the
 built_fmus fixture, directly or through another fixture); `slow` is written on the tests that take longest.
@@ -25,16 +32,17 @@ from pendubot.build.fmus import FMU_SOURCES, build_all
 from pendubot.fmi.harness import FmuHarness
 
 MODELS = tuple(source.model for source in FMU_SOURCES)  # the eight FMUs: PendubotPlant, NoiseSource, ...
+REQUIRED_MODULES = {"PENDUBOT_REQUIRE_LIBCOSIM": "libcosimpy", "PENDUBOT_REQUIRE_DASK": "distributed",
+                    "PENDUBOT_REQUIRE_ECOS": "ecospy"}
 REQUIRE_VARIABLES = ("PENDUBOT_REQUIRE_C_TOOLS", "PENDUBOT_REQUIRE_FMI_SIM", "PENDUBOT_REQUIRE_VALGRIND",
-                     "PENDUBOT_REQUIRE_SHARED_LIBPYTHON")
-C_TOOLS = ("gcc", "make", "nm", "objdump", "readelf", "objcopy")
+                     "PENDUBOT_REQUIRE_SHARED_LIBPYTHON", *REQUIRED_MODULES)
 
 
 def require_or_skip(variable, reason):
     """Skip the calling test (or fixture) because of `reason`, a missing tool; fail instead when the environment
     variable `variable` is set to anything but "" or "0"."""
     assert variable in REQUIRE_VARIABLES, f"{variable} is not one of conftest.REQUIRE_VARIABLES"
-    if os.environ.get(variable, "") not in ("", "0"):
+    if _required(variable):
         pytest.fail(f"{reason}; {variable} is set, so this test must run, not skip", pytrace=False)
     pytest.skip(f"{reason} (set {variable}=1 to make this a failure)")
 
@@ -46,6 +54,22 @@ def require_tools(variable, *tools, why=""):
         require_or_skip(variable, f"{', '.join(missing)} not on PATH{why}")
 
 
+def _required(variable):
+    return os.environ.get(variable, "") not in ("", "0")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A skip because a required Python package is missing (its reason names the package) fails instead."""
+    report = (yield).get_result()
+    if report.skipped and isinstance(report.longrepr, tuple) and len(report.longrepr) == 3:
+        reason = str(report.longrepr[2])
+        for variable, module in REQUIRED_MODULES.items():
+            if module in reason and _required(variable):
+                report.outcome = "failed"
+                report.longrepr = f"{reason}; {variable} is set, so this test must run, not skip"
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if "built_fmus" in getattr(item, "fixturenames", ()):
@@ -54,7 +78,7 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory):
-    """A fresh build of the four FMUs from the current sources: model name -> Path of the .fmu."""
+    """A fresh build of the eight FMUs from the current sources: model name -> Path of the .fmu."""
     dest = tmp_path_factory.mktemp("built_fmus")
     paths = build_all(dest, log=lambda message: None)
     fmus = {path.stem: path for path in paths}

@@ -42,23 +42,33 @@ Properties (every call is checked; a violation is shrunk by hypothesis to a mini
   and finite outputs; a NaN input comes out as NaN on the outputs that depend on it (NoiseSource, LqrGain,
   SwingUpController).
 
-CI runs FUZZ_EXAMPLES (default 50) examples per FMU, derandomized, the FMUs in parallel subprocesses.
-A longer, random run:  PENDUBOT_FUZZ_EXAMPLES=2000 .venv/bin/python -m pytest -q tests/test_fmu_fuzz.py
-(PENDUBOT_FUZZ_RANDOM=1 draws new examples in the default-sized run; PENDUBOT_FUZZ_STEPS sets the calls per example.)
-One FMU by hand:  .venv/bin/python tests/test_fmu_fuzz.py fmus/KalmanEstimator.fmu 2000 /tmp/trace.txt
+Every run draws new sequences: the seed is printed (in the test's report line and in every failure) and
+PENDUBOT_FUZZ_SEED=<seed> runs the same sequences again. CI runs FUZZ_EXAMPLES (default 100) examples per FMU, the
+FMUs in parallel subprocesses, and checks that each FMU's refusal paths were reached (every outcome listed in
+test_fuzz_fmu_call_sequences, and a refused fixed-parameter set after initialization for each FMU that has fixed
+parameters: all but SwingUpController; the rule fixed_parameter_in_step_mode aims at it, 65 to 82 times per 100
+examples). Measured (2026-12-20, seeds 1, 2, 3, 4, 12345): every FMU reached every path in every run, 82 to 148 s
+for the eight on the shared 2-core machine. With the `continue` after the fixed-parameter refusal in
+fmu_runtime/guarded_slave.py removed (in a copy), 7 of 8 fail (SwingUpController has no fixed parameter: the path
+cannot be reached there). test_a_fixed_parameter_set_after_initialization_is_refused_and_changes_nothing checks
+the fixed-parameter refusal deterministically for every FMU, whatever the fuzzer draws.
+A longer run:  PENDUBOT_FUZZ_EXAMPLES=2000 .venv/bin/python -m pytest -q tests/test_fmu_fuzz.py
+(PENDUBOT_FUZZ_STEPS sets the calls per example.)
+One FMU by hand:  .venv/bin/python tests/test_fmu_fuzz.py fmus/KalmanEstimator.fmu 2000 /tmp/trace.txt [SEED]
 """
 import json
 import math
 import os
+import random
 import struct
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-DEFAULT_EXAMPLES = 50
+DEFAULT_EXAMPLES = 100
 EXAMPLES = int(os.environ.get("PENDUBOT_FUZZ_EXAMPLES", DEFAULT_EXAMPLES))
-RANDOM = os.environ.get("PENDUBOT_FUZZ_RANDOM", "1" if EXAMPLES != DEFAULT_EXAMPLES else "0") == "1"
+SEED_VARIABLE = "PENDUBOT_FUZZ_SEED"
 STEPS_PER_EXAMPLE = int(os.environ.get("PENDUBOT_FUZZ_STEPS", 25))
 TIMEOUT_S = 120 + 2.0 * EXAMPLES  # a hang (e.g. a doStep that never ends) fails the test instead of blocking CI
 MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
@@ -71,13 +81,23 @@ if __name__ != "__main__":
     import pytest
 
     @pytest.fixture(scope="module")
-    def fuzz_runs(built_fmus, tmp_path_factory):
-        """Start the fuzzers at once (each in its own process); model -> (process, trace file)."""
+    def fuzz_seed():
+        """This run's seed: PENDUBOT_FUZZ_SEED, or a new one (printed, so that a failure can be run again)."""
+        given = os.environ.get(SEED_VARIABLE, "")
+        seed = int(given) if given else random.SystemRandom().randrange(2 ** 32)
+        print(f"\nfuzzing with {SEED_VARIABLE}={seed}", file=sys.__stderr__, flush=True)
+        return seed
+
+    @pytest.fixture(scope="module")
+    def fuzz_runs(built_fmus, tmp_path_factory, fuzz_seed, request):
+        """Start the fuzzers of the selected tests at once (each in its own process); model -> (process, trace)."""
         folder = tmp_path_factory.mktemp("fuzz")
         runs = {}
-        for model in MODELS:
+        selected = {item.callspec.params["model"] for item in request.session.items
+                    if getattr(item, "originalname", "") == "test_fuzz_fmu_call_sequences"}
+        for model in [m for m in MODELS if m in selected]:
             trace = folder / f"{model}.trace"
-            command = [sys.executable, __file__, str(built_fmus[model]), str(EXAMPLES), str(trace)]
+            command = [sys.executable, __file__, str(built_fmus[model]), str(EXAMPLES), str(trace), str(fuzz_seed)]
             runs[model] = (subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                             cwd=folder), trace)
         yield runs
@@ -93,35 +113,95 @@ if __name__ != "__main__":
             return "(no trace)"
         return "\n".join(text[-lines:])
 
+    @pytest.mark.slow
     @pytest.mark.parametrize("model", MODELS)
-    def test_fuzz_fmu_call_sequences(fuzz_runs, model, capsys):
+    def test_fuzz_fmu_call_sequences(fuzz_runs, fuzz_seed, built_fmus, model, capsys):
         process, trace = fuzz_runs[model]
+        again = (f"run again with {SEED_VARIABLE}={fuzz_seed} .venv/bin/python -m pytest -q {__file__} -k {model}"
+                 f" (PENDUBOT_FUZZ_EXAMPLES={EXAMPLES})")
         try:
             out, err = process.communicate(timeout=TIMEOUT_S)
         except subprocess.TimeoutExpired:
             process.kill()
             out, err = process.communicate()
-            pytest.fail(f"{model}: the fuzzer did not finish in {TIMEOUT_S} s (a call hangs?); last calls of the "
-                        f"running example:\n{_trace_tail(trace)}\nstderr:\n{err[-3000:]}")
+            pytest.fail(f"{model}: the fuzzer did not finish in {TIMEOUT_S} s (a call hangs?); {again}; last calls "
+                        f"of the running example:\n{_trace_tail(trace)}\nstderr:\n{err[-3000:]}")
         if process.returncode < 0:
-            pytest.fail(f"{model}: the host process CRASHED (signal {-process.returncode}); last calls of the "
-                        f"example that crashed it:\n{_trace_tail(trace)}\nstderr:\n{err[-3000:]}")
-        assert process.returncode == 0, f"{model}: a property failed\nstdout:\n{out[-6000:]}\nstderr:\n{err[-8000:]}"
+            pytest.fail(f"{model}: the host process CRASHED (signal {-process.returncode}); {again}; last calls of "
+                        f"the example that crashed it:\n{_trace_tail(trace)}\nstderr:\n{err[-3000:]}")
+        assert process.returncode == 0, \
+            f"{model}: a property failed; {again}\nstdout:\n{out[-6000:]}\nstderr:\n{err[-8000:]}"
         (line,) = [line for line in out.splitlines() if line.startswith(SUMMARY_TAG)]
         summary = json.loads(line[len(SUMMARY_TAG):])
         with capsys.disabled():  # the counts are part of the test's report, also in a quiet run
-            print(f"\n{model} {json.dumps(summary)}")
+            print(f"\n{model} {SEED_VARIABLE}={fuzz_seed} {json.dumps(summary)}")
         assert summary["model"] == model
         assert summary["examples"] >= EXAMPLES  # hypothesis really ran the examples asked for
         # the sequences reached the interesting places: stepping, state round trips, reset, the illegal calls
-        for op in ("step", "set_state", "deserialize", "garbage_state", "reset_vs_fresh", "wrong_access",
-                   "fmi_status", "bad_handle", "unsupported", "debug_logging"):
-            assert summary["ops"].get(op, 0) > 0, (op, summary["ops"])
-        assert summary["ok_steps"] > 0 and summary["bad_values"] > 0
-        outcomes = summary["outcomes"]
-        for outcome in ("not_allowed", "guard_refused", "slave_refused", "forged_state_refused", "exit_error",
-                        "step_error", "logging_off"):
-            assert outcomes.get(outcome, 0) > 0, (outcome, outcomes)
+        unreached = [op for op in ("step", "set_state", "deserialize", "garbage_state", "reset_vs_fresh",
+                                   "wrong_access", "fmi_status", "bad_handle", "unsupported", "debug_logging")
+                     if not summary["ops"].get(op)]
+        assert not unreached and summary["ok_steps"] > 0 and summary["bad_values"] > 0, \
+            f"{model}: not reached: {unreached}; {again} or raise PENDUBOT_FUZZ_EXAMPLES ({summary})"
+        # every refusal path: the guard's phase and argument checks, the slave's (value references, fixed
+        # parameters, wrong-time steps), forged states, invalid parameters at exit and at doStep
+        paths = ["not_allowed", "guard_refused", "slave_refused", "forged_state_refused", "exit_error", "step_error",
+                 "logging_off"]
+        if fixed_parameters(built_fmus[model]):
+            paths.append("fixed_refused")
+        unreached = [outcome for outcome in paths if not summary["outcomes"].get(outcome)]
+        assert not unreached, f"{model}: refusal paths not reached: {unreached}; {again} or raise " \
+                              f"PENDUBOT_FUZZ_EXAMPLES ({summary['outcomes']})"
+
+    def fixed_parameters(fmu):
+        from fmpy import read_model_description
+        return [v for v in read_model_description(str(fmu)).modelVariables
+                if v.causality == "parameter" and v.variability == "fixed"]
+
+    @pytest.mark.parametrize("model", MODELS)
+    def test_a_fixed_parameter_set_after_initialization_is_refused_and_changes_nothing(open_fmu, built_fmus, model):
+        """FMI 2.0 forbids setting a fixed parameter after initialization; the runtime (fmu_runtime/guarded_slave.py,
+        _set_values) refuses it with fmi2Error and keeps the value. For each fixed parameter of each FMU: the set is
+        fmi2Error with the runtime's message, the value reads as before, the serialized FMU state (every variable
+        and the model's internal state) is byte-identical, and the next step equals that of an instance that was
+        not asked. SwingUpController has no fixed parameter (every parameter is tunable), so there it checks that
+        the description says so and that a tunable parameter set after initialization is taken up."""
+        fixed = fixed_parameters(built_fmus[model])
+        if not fixed:
+            assert model == "SwingUpController", f"{model} has no fixed parameter"
+            fmu = open_fmu(model)
+            assert fmu.initialize() == 0
+            fmu.set(q1=-HALF_PI + 0.3, q2=0.2, qd1=0.1, qd2=-0.1)
+            before = fmu.get("tau")
+            assert fmu.set(tau_max=1e-3) == 0 and fmu.get("tau_max") == 1e-3
+            assert fmu.do_step(0.0, 0.01) == 0, fmu.errors()
+            assert fmu.get("tau") != before and abs(fmu.get("tau")) <= 1e-3
+            return
+        for v in fixed:
+            fmu, twin = open_fmu(model), open_fmu(model, instance_name=f"{model}_twin")
+            for instance in (fmu, twin):
+                assert instance.initialize() == 0 and instance.do_step(0.0, 0.01) == 0, instance.errors()
+            start = fmu.get(v.name)
+            new = start + 1 if v.type == "Integer" else start + 0.25
+            state = fmu.fmu.getFMUstate()
+            before = fmu.fmu.serializeFMUstate(state)
+            fmu.fmu.freeFMUstate(state)
+            assert fmu.set(**{v.name: new}) == 3, f"{model}.{v.name}: a fixed parameter set in step mode was accepted"
+            assert f"on the fixed parameter {v.name} in phase 'stepping' ignored" in fmu.errors()[-1], fmu.errors()
+            assert fmu.get(v.name) == start, f"{model}.{v.name}: refused, but the value is now {fmu.get(v.name)}"
+            state = fmu.fmu.getFMUstate()
+            after = fmu.fmu.serializeFMUstate(state)
+            fmu.fmu.freeFMUstate(state)
+            assert after == before, f"{model}.{v.name}: the refused set changed the FMU state"
+            outputs = [o.name for o in read_outputs(built_fmus[model])]
+            assert fmu.do_step(0.01, 0.01) == twin.do_step(0.01, 0.01) == 0, (fmu.errors(), twin.errors())
+            assert fmu.get(*outputs) == twin.get(*outputs), f"{model}.{v.name}: the refused set changed the run"
+            fmu.close()
+            twin.close()
+
+    def read_outputs(fmu):
+        from fmpy import read_model_description
+        return [v for v in read_model_description(str(fmu)).modelVariables if v.causality == "output"]
 
 
     def test_kalman_outputs_follow_the_filter_when_time_cannot_move(open_fmu):
@@ -642,6 +722,7 @@ class Driver:
         if refusal:
             return self.refused(what, lambda: fn([v.valueReference], [value]), refusal)
         if v.variability == "fixed" and self.phase == "stepping":  # illegal in FMI 2.0: refused by the slave
+            self.outcome("fixed_refused")
             start = (f"{self.name}: {call} on the fixed parameter {name} in phase 'stepping' ignored (it stays ")
             return self.refused(what, lambda: fn([v.valueReference], [value]),
                                 lambda texts: len(texts) == 1 and texts[0].startswith(start), "slave_refused")
@@ -1090,7 +1171,9 @@ def strategies(info):
                            st.sampled_from(("freed", "null", "made_up")), st.integers(1, 2 ** 47))
     debug_logging = st.tuples(st.just("debug_logging"), st.booleans(), st.lists(
         st.sampled_from(KNOWN_CATEGORIES + ("logEvents", "nonsense", "")), max_size=3))
+    fixed = [v.name for v in info.settable if v.causality == "parameter" and v.variability == "fixed"]
     return {
+        "set_fixed": set_op(fixed) if fixed else None,   # None: the model has no fixed parameter
         "set": set_op([v.name for v in info.settable]),
         "set_input": set_op([v.name for v in info.inputs]),
         "legal_set": set_op([v.name for v in info.settable if v.name in legal], legal_only=True),
@@ -1216,6 +1299,15 @@ def make_machine(info, trace, counters):
                        ("set", name, info.start(info.by_name[name]), True), *run]:
                 self.driver.apply(op)
 
+        if ops["set_fixed"] is not None:
+            @rule(sets=st.lists(ops["legal_set"], max_size=2), op=ops["set_fixed"],
+                  run=st.lists(ops["legal_step"], max_size=2))
+            def fixed_parameter_in_step_mode(self, sets, op, run):
+                """Initialize, maybe step, then set a fixed parameter: refused, nothing changed (Driver.op_set)."""
+                self.driver.apply(("reset",))
+                for step in [("setup", 0.0), ("enter",), *sets, ("exit",), *run, op]:
+                    self.driver.apply(step)
+
         @rule(op=ops["step_at"])
         def step_at_a_wrong_time(self, op):
             self.driver.apply(op)
@@ -1291,10 +1383,12 @@ def make_machine(info, trace, counters):
     return FmuCalls
 
 
-def fuzz(fmu_path, examples, trace_path):
+def fuzz(fmu_path, examples, trace_path, seed=None):
+    """Run `examples` examples on the FMU: from `seed` (the same seed, the same sequences), else derandomized."""
     from fmpy import extract
     from hypothesis import HealthCheck, Phase, settings
-    from hypothesis.stateful import run_state_machine_as_test
+    from hypothesis import seed as with_seed
+    from hypothesis.stateful import get_state_machine_test
 
     with tempfile.TemporaryDirectory(prefix="pendubot_fuzz_") as folder:
         info = ModelInfo(fmu_path, extract(fmu_path, unzipdir=folder))
@@ -1302,11 +1396,12 @@ def fuzz(fmu_path, examples, trace_path):
         counters = {"model": info.model, "examples": 0, "calls": 0, "ok_steps": 0, "bad_values": 0, "ops": {},
                     "outcomes": {}}
         machine = make_machine(info, trace, counters)
-        run_state_machine_as_test(machine, settings=settings(
+        test = get_state_machine_test(machine, settings=settings(
             max_examples=examples, stateful_step_count=STEPS_PER_EXAMPLE, deadline=None, database=None,
-            derandomize=not RANDOM, print_blob=True, suppress_health_check=list(HealthCheck),
+            derandomize=seed is None, print_blob=True, suppress_health_check=list(HealthCheck),
             # no Phase.explain: its line tracing also traces the FMUs' Python code, which then crawls
             phases=(Phase.explicit, Phase.reuse, Phase.generate, Phase.target, Phase.shrink)))
+        (test if seed is None else with_seed(seed)(test))()
         print(SUMMARY_TAG + json.dumps(counters), flush=True)
 
 
@@ -1314,4 +1409,5 @@ if __name__ == "__main__":
     import faulthandler
     faulthandler.enable()  # a crash prints the Python stack of the call that crashed to stderr
     faulthandler.dump_traceback_later(float(os.environ.get("PENDUBOT_FUZZ_HANG_S", TIMEOUT_S - 10)), exit=True)
-    fuzz(sys.argv[1], int(sys.argv[2]), sys.argv[3] if len(sys.argv) > 3 else None)
+    fuzz(sys.argv[1], int(sys.argv[2]), sys.argv[3] if len(sys.argv) > 3 else None,
+         int(sys.argv[4]) if len(sys.argv) > 4 else None)
