@@ -222,8 +222,8 @@ class DaskExecutor:
         with lock:
             late = box.setdefault("late", True)
         if late:
-            raise EnvironmentFault(f"Dask scheduler {self.address}: no answer within {limit:g} s (it accepts connections "
-                                   f"but does not speak Dask, or is stuck); check the address, or {fix}")
+            raise EnvironmentFault(f"Dask scheduler {self.address}: no answer within {limit:g} s (it accepts "
+                                   f"connections but does not speak Dask, or is stuck); check the address, or {fix}")
         if "error" in box:
             exc = box["error"]
             reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]

@@ -122,12 +122,12 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
               plots=True, limit=None, log=print, executor=None, fn=run_spec, engine="auto", chunk_size=None,
               flags=None, dask_timeout_s=CONNECT_TIMEOUT_S):
     """Run a sweep file. workers: local processes (default: one per core; 0: in this process); dask: a scheduler
-    address or "local" (dask_timeout_s: how long to wait for the scheduler's answer); resume: skip the runs already recorded in out_dir/parts; limit: run at most this many
-    runs now (the rest later with resume=True); engine: "auto" (the batch engine where it runs the scenario
-    exactly, else the FMUs), "batch" or "fmu"; chunk_size: runs per batch-engine task. Returns a SweepResult;
-    raises SweepError before anything runs, and after the sweep if the verification sample found a difference;
-    EnvironmentFault when the results folder cannot be written (before any run) or writing fails (naming where the
-    computed runs are). flags: how messages name the arguments (pendubot.sweep.cli passes the command's flags)."""
+    address or "local" (dask_timeout_s: how long to wait for the scheduler's answer); resume: skip the runs already
+    recorded in out_dir/parts; limit: run at most this many runs now (the rest later with resume=True); engine:
+    "auto" (the batch engine where it runs the scenario exactly, else the FMUs), "batch" or "fmu"; chunk_size:
+    runs per batch-engine task. Returns a SweepResult; raises SweepError before anything runs, and after the sweep
+    if the verification sample found a difference; EnvironmentFault when the results folder cannot be written
+    (before any run) or writing fails (naming where the computed runs are). flags: how messages name the arguments (pendubot.sweep.cli passes the command's flags)."""
     say = naming(flags)
     refuse_in_a_starting_worker()
     t_start = time.perf_counter()
