@@ -127,7 +127,8 @@ def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, t
     "auto" (the batch engine where it runs the scenario exactly, else the FMUs), "batch" or "fmu"; chunk_size:
     runs per batch-engine task. Returns a SweepResult; raises SweepError before anything runs, and after the sweep
     if the verification sample found a difference; EnvironmentFault when the results folder cannot be written
-    (before any run) or writing fails (naming where the computed runs are). flags: how messages name the arguments (pendubot.sweep.cli passes the command's flags)."""
+    (before any run) or writing fails (naming where the computed runs are). flags: how messages name the
+    arguments (pendubot.sweep.cli passes the command's flags; default: these keyword arguments)."""
     say = naming(flags)
     refuse_in_a_starting_worker()
     t_start = time.perf_counter()
