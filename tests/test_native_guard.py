@@ -1,9 +1,10 @@
 """The FMUs never take a host down: the C guard (native/pendubot_fmi2_proxy.c) tried from hosts without Python.
 
 - a C fuzz host (native/fmi2_fuzz.c) runs random FMI 2.0 call sequences, legal and illegal, one per child process,
-  FUZZ_SEQUENCES per FMU in CI (PENDUBOT_C_FUZZ_SEQUENCES for the long run): no signal, no hang, no violation
-  (a status out of range, OK after a Fatal, writes past a buffer, a NULL log category, an instance for arguments
-  that must be refused);
+  FUZZ_SEQUENCES per FMU in CI (PENDUBOT_C_FUZZ_SEQUENCES for the long run), new ones every run (the seed is
+  printed; PENDUBOT_C_FUZZ_SEED=<seed> runs the same again): no signal, no hang, no violation (a status out of
+  range, OK after a Fatal, writes past a buffer, a NULL log category, an instance for arguments that must be
+  refused);
 - resource URIs in every file: form, from a folder whose name has a space, a non-ASCII letter and the text "%20";
 - a host that frees its instances from an exit handler, with long unzip paths, 20 runs of 20;
 - valgrind memcheck over a whole run of the FMUs (exit handlers included) reports no error;
@@ -13,12 +14,14 @@ Every native run has an empty environment (no LD_PRELOAD, PYTHONHOME, PATH).
 import json
 import os
 import platform
+import random
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import require_tools
 
 from pendubot.build.native_proxy import NATIVE_DIR
 
@@ -28,6 +31,7 @@ pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() !=
 MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
           "LqrGain", "SwingUpController", "Supervisor")
 FUZZ_SEQUENCES = int(os.environ.get("PENDUBOT_C_FUZZ_SEQUENCES", 500))
+C_FUZZ_SEED = os.environ.get("PENDUBOT_C_FUZZ_SEED", "") or str(random.SystemRandom().randrange(1, 2 ** 31))
 UNUSUAL = "dir ü %20 x"  # a space, a non-ASCII letter, and "%20", which pythonfmu itself would turn into a space
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
@@ -47,9 +51,11 @@ def _vrs(variables, kind, causality=None):
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_c_fuzz_host_finds_no_crash_hang_or_violation(built_fmus, unzip, c_tools, tmp_path, model):
+def test_c_fuzz_host_finds_no_crash_hang_or_violation(built_fmus, unzip, c_tools, tmp_path, model, capsys):
+    with capsys.disabled():
+        print(f"\n{model}: PENDUBOT_C_FUZZ_SEED={C_FUZZ_SEED}")
     folder, identifier, guid, variables = unzip(built_fmus[model], tmp_path / UNUSUAL / model)
-    run = _run([c_tools / "fmi2_fuzz", "--sequences", FUZZ_SEQUENCES, "--seed", 1,
+    run = _run([c_tools / "fmi2_fuzz", "--sequences", FUZZ_SEQUENCES, "--seed", C_FUZZ_SEED,
                 "--real", _vrs(variables, "Real"), "--integer", _vrs(variables, "Integer"),
                 "--inputs", _vrs(variables, "Real", "input"), folder, identifier, guid],
                timeout=120 + FUZZ_SEQUENCES)
@@ -58,7 +64,9 @@ def test_c_fuzz_host_finds_no_crash_hang_or_violation(built_fmus, unzip, c_tools
     print(f"{model}: {report['sequences']} sequences in {report['seconds']:.1f} s, "
           f"{sum(sum(c.values()) for c in report['calls'].values())} calls")
     assert report["sequences"] == FUZZ_SEQUENCES
-    assert (report["crashes"], report["hangs"], report["violations"]) == (0, 0, 0), report["failures"]
+    assert (report["crashes"], report["hangs"], report["violations"]) == (0, 0, 0), \
+        (f"run again with PENDUBOT_C_FUZZ_SEED={C_FUZZ_SEED} PENDUBOT_C_FUZZ_SEQUENCES={FUZZ_SEQUENCES}",
+         report["failures"])
     assert run.returncode == 0
     # the sequences reached deep into the state machine: every call was made, doStep succeeded and was refused
     steps = report["calls"]["fmi2DoStep"]
@@ -114,12 +122,12 @@ def test_instances_freed_from_an_exit_handler_with_long_paths_20_of_20(built_fmu
     assert not failures, failures
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["free-then-exit", "free-at-exit"])
-def test_valgrind_memcheck_reports_no_error_over_a_whole_run(built_fmus, host_spec, c_tools, tmp_path, mode):
-    if shutil.which("valgrind") is None:
-        if os.environ.get("PENDUBOT_REQUIRE_VALGRIND"):  # set by .ci/run, which installs it
-            pytest.fail("valgrind is not installed")
-        pytest.skip("valgrind is not installed")
+def test_valgrind_memcheck_reports_no_error_over_a_whole_run(built_fmus, host_spec, request, tmp_path, mode):
+    # valgrind first: without it the test skips (or fails with PENDUBOT_REQUIRE_VALGRIND) whatever else is missing
+    require_tools("PENDUBOT_REQUIRE_VALGRIND", "valgrind")
+    c_tools = request.getfixturevalue("c_tools")
     # PYTHONMALLOC=malloc: Python's small-object allocator reads memory valgrind cannot track; the suppressions
     # cover only CPython's own uninitialised-value reports inside libpython (see the file)
     flags = ["--free-at-exit"] if mode == "free-at-exit" else []
@@ -150,11 +158,9 @@ INVALID_PARAMETERS = [
                                                                                INVALID_PARAMETERS])
 def test_fmi_sim_fails_on_an_invalid_parameter_with_the_fmus_message(built_fmus, tmp_path, model, name, value,
                                                                      message):
+    require_tools("PENDUBOT_REQUIRE_FMI_SIM", "fmi-sim",
+                  why=" (cargo install fmi-sim; building it needs Debian's libclang-dev)")
     fmi_sim = shutil.which("fmi-sim")
-    if fmi_sim is None:
-        if os.environ.get("PENDUBOT_REQUIRE_FMI_SIM"):
-            pytest.fail("fmi-sim is not on PATH (cargo install fmi-sim; building it needs Debian's libclang-dev)")
-        pytest.skip("fmi-sim is not on PATH")
     run = _run([fmi_sim, "--model", built_fmus[model], "-o", tmp_path / "out.csv", "co-simulation", "-s", 0,
                 "-f", 0.1, "--output-interval", 0.01, "--init-values", f"{name}={value}"],
                env={"RUST_LOG": "error"}, timeout=120)  # fmi-sim prints the FMU's messages through env_logger
