@@ -21,13 +21,15 @@ success rates is the mean of the paired differences d_i = tuned_i - lqr_i in {-1
 that of the paired differences, sd(d_i) / sqrt(N) (only the discordant draws count; two independent rates near 0.9
 on 500 draws would have 0.019, the paired one at 1e-3 is 0.0072). "At least as often" fails when the mean
 difference is more than two of its standard errors below zero (z < -2); with no discordant draw it is 0 and
-passes. Measured on these samples: z >= +0.28 everywhere (the lowest: 1e-3, paper's K). Sensitivity:
+passes. Measured on these samples: no discordant draw up to 3e-4 (and at 1e-5 with mass errors), elsewhere
+z = +0.28 to +5.84 (the lowest: 1e-3, paper's K). Sensitivity:
 - the paper's LQG (lqg.toml) fails the same check where the README's table has it lower (3e-4, 1e-3, 3e-3, and
   both levels with mass errors): the check is part of the test;
-- the paper's LQR weights (Q = diag(0.01, 0.1, 0.01, 1)) put into a copy of lqg_tuned.toml, a design 4.4 points
-  less often balanced at 1e-3, gives z = -4.08 at 1e-3 against the paper's K and torque ratios 3.50, 4.87, 5.98,
-  6.47, 6.72, 6.84: the test fails (measured 2026-12-20; the old check, two standard errors of two independent
-  rates, passed it).
+- the paper's LQR weights (Q = diag(0.01, 0.1, 0.01, 1)) put into a copy of lqg_tuned.toml (balanced 0.856 of the
+  time at 1e-3, 4.4 points below the LQR) give z = -4.08 at 1e-3 against the paper's K (-2.97 against the tuned
+  K) and torque ratios 3.50, 4.87, 5.98, 6.47, 6.72, 6.84: three of the tests fail (measured 2026-12-20; the old
+  check, two standard errors of two independent rates at 1e-3 only, passed it). With mass errors that design is
+  not worse (0.825 against 0.82): the mass-error tests pass with it, as they should.
 
 Tolerances: the ratios are checked to the README's two significant digits (the stated figure +-0.05: 4.55 to 5.65
 from 3e-5 up, 3.55 to 3.65 at 1e-5); measured 3.62, 4.61, 5.25, 5.49, 5.62, 5.63. The sample is fixed, so nothing
