@@ -48,9 +48,9 @@ FMUs in parallel subprocesses, and checks that each FMU's refusal paths were rea
 test_fuzz_fmu_call_sequences, and a refused fixed-parameter set after initialization for each FMU that has fixed
 parameters: all but SwingUpController). The rule fixed_parameter_in_step_mode aims at that refusal: without it
 seed 12345 reached it in neither ExtendedKalmanEstimator nor AdaptiveKalmanEstimator, with it 65 and 82 times.
-Measured (2026-12-20, seeds 1, 2, 3, 4): every FMU reached every path in every run, 82 to 148 s for the eight on the shared 2-core machine. With the `continue` after the fixed-parameter
-refusal in fmu_runtime/guarded_slave.py removed (in a copy), 7 of 8 fail (SwingUpController has no fixed
-parameter: the path cannot be reached there).
+Measured (2026-12-20, seeds 1, 2, 3, 4): every FMU reached every path in every run, 82 to 148 s for the eight on
+the shared 2-core machine. With the `continue` after the fixed-parameter refusal in fmu_runtime/guarded_slave.py
+removed (in a copy), 7 of 8 fail (SwingUpController has no fixed parameter: the path cannot be reached there).
 test_a_fixed_parameter_set_after_initialization_is_refused_and_changes_nothing checks the fixed-parameter refusal
 deterministically for every FMU, whatever the fuzzer draws.
 A longer run:  PENDUBOT_FUZZ_EXAMPLES=2000 .venv/bin/python -m pytest -q tests/test_fmu_fuzz.py
