@@ -6,7 +6,7 @@ leaving a tier untested):
 
 | variable | tools | tier |
 |---|---|---|
-| PENDUBOT_REQUIRE_C_TOOLS | gcc, make, binutils (nm, objdump, readelf, objcopy) | the C hosts and fuzzer, the proxy's build checks |
+| PENDUBOT_REQUIRE_C_TOOLS | gcc, make, binutils (nm, objdump, readelf, objcopy) | the C hosts and fuzzer, the proxy |
 | PENDUBOT_REQUIRE_FMI_SIM | fmi-sim (cargo install fmi-sim) | the fmi-sim runs |
 | PENDUBOT_REQUIRE_VALGRIND | valgrind | the memcheck of a whole C-host run |
 | PENDUBOT_REQUIRE_SHARED_LIBPYTHON | a shared libpython of the running Python | the proxy's libpython override |
