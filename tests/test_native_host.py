@@ -16,7 +16,6 @@ SwingUpController not at all.
 import ast
 import hashlib
 import math
-import os
 import platform
 import re
 import shutil
