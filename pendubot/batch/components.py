@@ -6,13 +6,11 @@ class judges each distinct set of values (`Judge`).
 
 A component's step returns the runs whose step the FMU would refuse (a non-finite input or result): the batch
 master marks them failed and the others go on."""
-import atexit
-import shutil
-import tempfile
 from importlib import import_module
 
 import numpy as np
 
+from pendubot import tempdirs
 from pendubot.sources import pendubot_adaptive_kalman as akf
 from pendubot.sources import pendubot_ekf as ekf
 from pendubot.sources import pendubot_kalman as kf
@@ -50,8 +48,7 @@ class Judge:
         source = SOURCES[model]
         module = import_module(source.adapter_module)
         if Judge._resources is None:   # the adapters want a resources folder; they put nothing in it
-            Judge._resources = tempfile.mkdtemp(prefix="pendubot_judge_")
-            atexit.register(shutil.rmtree, Judge._resources, True)
+            Judge._resources = tempdirs.mkdtemp("judge")
         self.slave = getattr(module, model)(instance_name=f"batch-judge-{model}", resources=Judge._resources)
         self.cache = {}
 

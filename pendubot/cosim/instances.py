@@ -4,11 +4,10 @@ FMU file and process (and one read of its model description)."""
 import atexit
 from contextlib import contextmanager
 import difflib
-import shutil
-import tempfile
 
 from fmpy import extract, read_model_description
 
+from pendubot import tempdirs
 from pendubot.cosim.scenario import ScenarioError
 from pendubot.fmi import logger
 from pendubot.fmi.instance import FmuInstance, Status
@@ -150,14 +149,13 @@ def extracted(path):
     when fmpy refuses to extract the FMU, removed at once, and a ScenarioError says why."""
     key = _file_key(path)
     if key not in _EXTRACTED:
-        folder = tempfile.mkdtemp(prefix=f"pendubot_{path.stem}_")
+        folder = tempdirs.mkdtemp(path.stem)
         try:
             _EXTRACTED[key] = extract(str(path), unzipdir=folder)
         except BaseException as exc:
-            shutil.rmtree(folder, ignore_errors=True)
+            tempdirs.remove(folder)
             if not isinstance(exc, Exception):
                 raise
             raise ScenarioError(f"{path}: the FMU cannot be extracted ({' '.join(str(exc).split())}); "
                                 "rebuild or re-export it") from None
-        atexit.register(shutil.rmtree, folder, True)
     return _EXTRACTED[key]

@@ -13,12 +13,11 @@ terminate return the FMI status code (0 OK ... 3 Error) and the FMU's messages s
 harness stops calling the instance: set/get raise FmuError (a RuntimeError), do_step returns 4, close() leaks it.
 """
 import math
-import shutil
-import tempfile
 from pathlib import Path
 
 from fmpy import extract, read_model_description
 
+from pendubot import tempdirs
 from pendubot.errors import FmuError, UnknownName, UsageError
 from pendubot.fmi import values as fmi_values
 from pendubot.fmi.instance import FmuInstance, Status
@@ -39,14 +38,14 @@ class FmuHarness:
                 raise UsageError(f"{unzip_dir} holds another FMU (guid {found}, not {self.description.guid}); "
                                  "pass an empty folder or the folder this FMU was extracted to")
         # our own folder (not fmpy's mkdtemp), so that it is removed again when extracting or instantiating fails
-        self.unzip_dir = tempfile.mkdtemp(prefix=f"pendubot_{self.path.stem}_") if self._own_dir else str(unzip_dir)
+        self.unzip_dir = tempdirs.mkdtemp(self.path.stem) if self._own_dir else str(unzip_dir)
         try:
             if not reuse:
                 self.unzip_dir = extract(str(self.path), unzipdir=self.unzip_dir)
             self.instance.instantiate(self.unzip_dir)
         except BaseException:
             if self._own_dir:
-                shutil.rmtree(self.unzip_dir, ignore_errors=True)
+                tempdirs.remove(self.unzip_dir)
             raise
         self.variables = self.instance.variables
         self.messages = self.instance.messages
@@ -134,8 +133,8 @@ class FmuHarness:
         try:
             self.instance.free()
         finally:
-            if self._own_dir and not self.fatal:
-                shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            if self._own_dir:   # after fmi2Fatal the FMU's files may still be in use: a later process removes them
+                (tempdirs.release if self.fatal else tempdirs.remove)(self.unzip_dir)
 
     def __enter__(self):
         return self

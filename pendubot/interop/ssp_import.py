@@ -8,13 +8,11 @@ archive, size and ratio limits), then SystemStructure.ssd and every .ssv file ar
 same bytes (their declared encodings honoured); only the FMUs the components name are written to disk. On any
 failure nothing is left behind: the extract folder is removed when import_ssp made it.
 """
-import atexit
 import json
 import re
-import shutil
-import tempfile
 from pathlib import Path
 
+from pendubot import tempdirs
 from pendubot.cosim.scenario import ScenarioError, scenario_from_file
 from pendubot.cosim.toml_file import TomlFile
 from pendubot.errors import PendubotError, environment_fault
@@ -26,13 +24,6 @@ INSTANCE_NAME = re.compile(r"[A-Za-z_]\w*")      # a scenario's instance names (
 VARIABLE_NAME = re.compile(r"[\w.\[\]]+")        # the variable part of "inst.variable" in a scenario
 COMPONENT_METRICS = ("plant", "estimate", "measured", "supervisor")   # [metrics] keys that name a component
 
-_TEMP_DIRS = []
-
-
-@atexit.register
-def _remove_temp_dirs():
-    for d in _TEMP_DIRS:
-        shutil.rmtree(d, ignore_errors=True)
 
 
 def import_ssp(ssp_file, extract_dir=None, warn=print, limits=None, overrides=None):
@@ -57,17 +48,15 @@ def import_ssp(ssp_file, extract_dir=None, warn=print, limits=None, overrides=No
     made = folder is None or not folder.exists()
     try:
         if folder is None:
-            folder = Path(tempfile.mkdtemp(prefix=f"pendubot_ssp_{ssp_file.stem}_"))
+            folder = Path(tempdirs.mkdtemp(f"ssp-{ssp_file.stem}"))
         with SspArchive(ssp_file, limits) as archive:
             scenario = _Import(archive, folder, warn).scenario(overrides)
     except BaseException as exc:
         if made and folder is not None:
-            shutil.rmtree(folder, ignore_errors=True)
+            tempdirs.remove(folder)
         if isinstance(exc, OSError) and not isinstance(exc, PendubotError):
             raise environment_fault(exc, f"importing {ssp_file}") from None
         raise
-    if made and extract_dir is None:
-        _TEMP_DIRS.append(folder)
     return scenario
 
 
