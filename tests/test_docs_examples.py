@@ -5,8 +5,8 @@ What counts, in each document:
   `from` / `import`) is saved as a script file in the workspace and run with `python script.py`; a shell block
   (fenced `sh`, or every line a command or a `#` comment) runs as written in bash, lines in order, stopping at the
   first failing one;
-- every inline command: a code span starting with `.venv/bin/`, `.ci/`, `make`, `python` or
-  `VARIABLE=value `.
+- every inline command: a code span starting with `.venv/bin/`, `.ci/`, `make`, `python` with a script or
+  `-m`, or `VARIABLE=value `.
 Each runs in a workspace: a copy of the checkout in a temporary folder (`.venv/bin/` there holds one wrapper per
 program of the running interpreter's bin folder, and PYTHONPATH puts the copy's packages first), the examples of
 all documents in document order, sharing it as a reader following the documents would. A run passes when it exits
@@ -38,7 +38,9 @@ if os.environ.get("PENDUBOT_DOCS_EXAMPLE"):   # a documented command that runs t
 
 DOCS = [ROOT / "README.md"] + sorted((ROOT / "docs").glob("*.md"))
 MARKER = re.compile(r"<!--\s*(not run|slow|long)\s*:\s*(.*?)\s*-->", re.S)
-COMMAND = re.compile(r"^(\.venv/bin/|\.ci/|make(\s|$)|python3?\s|[A-Z][A-Z0-9_]*=\S*\s)")
+# a command: a program of the environment or the checkout, make, python with a script or a module (not `python -`,
+# the name of a way to run Python), or a variable set for a command
+COMMAND = re.compile(r"^(\.venv/bin/|\.ci/|make(\s|$)|python3?\s+(-m\s|\S+\.py)|[A-Z][A-Z0-9_]*=\S*\s)")
 FENCE = re.compile(r"^(\s*)```\s*([\w+-]*)\s*$")
 REPO_FILE = re.compile(r"\b((?:tools|benchmarks|scenarios|tests|native|docs)/[\w./-]+\.\w+)")
 IGNORED = {".git", "results", "cross-check", "build", "dist", ".pytest_cache", ".hypothesis", "__pycache__",
