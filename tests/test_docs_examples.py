@@ -131,7 +131,8 @@ def parse(path, name=None):
         elif m.group(1):
             problems.append(f"{doc}:{text.count(chr(10), 0, m.start()) + 1}: a marker before `{m.group(3)}`, "
                             "which is not a command")
-    for m in MARKER.finditer(text):
+    unquoted = re.sub(r"`[^`\n]+`", lambda q: " " * len(q.group(0)), text)   # a marker written as code is text
+    for m in MARKER.finditer(unquoted):
         if m.start() not in claimed:
             problems.append(f"{doc}:{text.count(chr(10), 0, m.start()) + 1}: {m.group(0)!r} precedes no block or "
                             "command")
@@ -199,6 +200,7 @@ def test_the_parser_sees_what_a_reader_sees(tmp_path):
                    "\n"
                    "    a | b\n"                                                                          # 23
                    "\n"
+                   "A marker quoted as code, `<!-- slow: why -->`, marks nothing.\n"
                    "<!-- not run: nothing follows -->\n"
                    "\n"
                    "some prose\n")
