@@ -276,9 +276,8 @@ def _marks(example):
     return []
 
 
-@pytest.mark.parametrize("example", [pytest.param(e, id=e.id, marks=_marks(e)) for e in RUNNABLE])
-def test_example_runs_as_written(example, workspace):
-    ws, env = workspace
+def run(example, ws, env):
+    """Run one example in the workspace as written: (passed, what to say when not)."""
     if example.kind == "python":
         script = ws / f"doc_example_{Path(example.doc).stem}_{example.line}.py"
         script.write_text(example.text + "\n")
@@ -288,6 +287,24 @@ def test_example_runs_as_written(example, workspace):
     # the timeout only stops a hang (the longest examples take minutes); nothing is judged by time
     done = subprocess.run(argv, cwd=ws, env=env, capture_output=True, text=True, timeout=3600)
     output = done.stdout + done.stderr
-    assert done.returncode == 0 and "Traceback (most recent call last)" not in output, (
-        f"{example.id} ({example.kind}) exited {done.returncode}:\n{example.text}\n--- output (end) ---\n"
-        f"{output[-4000:]}")
+    return (done.returncode == 0 and "Traceback (most recent call last)" not in output,
+            f"{example.id} ({example.kind}) exited {done.returncode}:\n{example.text}\n--- output (end) ---\n"
+            f"{output[-4000:]}")
+
+
+@pytest.mark.parametrize("example", [pytest.param(e, id=e.id, marks=_marks(e)) for e in RUNNABLE])
+def test_example_runs_as_written(example, workspace):
+    passed, message = run(example, *workspace)
+    assert passed, message
+
+
+@pytest.mark.parametrize("kind, text", [
+    ("shell", ".venv/bin/pendubot run scenarios/lqg.toml --stop 1"),                   # an option that is gone
+    ("shell", ".venv/bin/pendubot list\n.venv/bin/pendubot run scenarios/lqg_old.toml"),  # a later line fails
+    ("shell", "python tools/no_such_tool.py"),
+    ("python", "from pendubot.run.runner import run_scenario, run_everything"),       # a name that is gone
+    ("python", "import sys\nprint('Traceback (most recent call last):', file=sys.stderr)"),  # exit 0, a traceback
+])
+def test_a_stale_example_fails(kind, text, workspace):
+    passed, message = run(Example("stale.md", 1, kind, text), *workspace)
+    assert not passed and "stale.md:1" in message
