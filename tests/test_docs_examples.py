@@ -40,7 +40,7 @@ DOCS = [ROOT / "README.md"] + sorted((ROOT / "docs").glob("*.md"))
 MARKER = re.compile(r"<!--\s*(not run|slow|long)\s*:\s*(.*?)\s*-->", re.S)
 # a command: a program of the environment or the checkout, make, python with a script or a module (not `python -`,
 # the name of a way to run Python), or a variable set for a command
-COMMAND = re.compile(r"^(\.venv/bin/|\.ci/|make(\s|$)|python3?\s+(-m\s|\S+\.py)|[A-Z][A-Z0-9_]*=\S*\s)")
+COMMAND = re.compile(r"^(\.venv/bin/\w|\.ci/|make(\s|$)|python3?\s+(-m\s|\S+\.py)|[A-Z][A-Z0-9_]*=\S*\s)")
 FENCE = re.compile(r"^(\s*)```\s*([\w+-]*)\s*$")
 REPO_FILE = re.compile(r"\b((?:tools|benchmarks|scenarios|tests|native|docs)/[\w./-]+\.\w+)")
 IGNORED = {".git", "results", "cross-check", "build", "dist", ".pytest_cache", ".hypothesis", "__pycache__",
