@@ -125,9 +125,13 @@ def cmd_diagram(args):
     from dataclasses import replace
     from pendubot.cosim.scenario import load_scenario
     from pendubot.run.diagram import block_diagram
-    scenario = load_scenario(args.scenario)
+    if str(args.scenario).lower().endswith(".ssp"):   # an SSP 1.0 archive: the wiring it holds
+        from pendubot.interop.ssp_import import import_ssp
+        scenario = import_ssp(args.scenario, warn=_warn)
+    else:
+        scenario = load_scenario(args.scenario)
     scenario = replace(scenario, mode=args.mode or scenario.mode)
-    out = Path(args.output or f"{scenario.path.stem}_block_diagram.png")
+    out = Path(args.output or f"{Path(args.scenario).stem}_block_diagram.png")
     if out.is_dir():
         raise UsageError(f"-o {out} is a folder; name the PNG to write, e.g. -o {out / 'diagram.png'}")
     from pendubot.atomic import writable_folder
@@ -200,7 +204,7 @@ def main(argv=None, observers=()):
     p.set_defaults(func=cmd_export_ssp)
     p = sub.add_parser("diagram", help="draw a scenario's block diagram (its components and connections, in "
                        "evaluation order) as a PNG")
-    p.add_argument("scenario", help="a scenario TOML file, e.g. scenarios/lqg.toml")
+    p.add_argument("scenario", help="a scenario TOML file (e.g. scenarios/lqg.toml, or lqg) or an SSP 1.0 archive")
     p.add_argument("-o", "--output", default=None,
                    help="the PNG to write (default: <scenario name>_block_diagram.png in this folder)")
     p.add_argument("--mode", choices=("sampled-data", "jacobi"), default=None, help="override experiment.mode")

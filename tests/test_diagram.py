@@ -155,3 +155,15 @@ def test_an_output_that_cannot_be_written_is_one_line_before_drawing(tmp_path, c
     assert "is a file, not a folder" in err and "Traceback" not in err
     assert main(["diagram", lqg, "-o", str(tmp_path / "new" / "x.png")]) == 0    # a new folder is made
     assert (tmp_path / "new" / "x.png").read_bytes()[:8] == PNG
+
+
+def test_an_ssp_archive_draws_the_wiring_it_holds(tmp_path, capsys):
+    from pendubot.interop.ssp_export import export_ssp
+    from pendubot.interop.ssp_import import import_ssp
+    archive = export_ssp(SCENARIO_DIR / "lqg.toml", tmp_path / "lqg.ssp")
+    toml, ssp = block_layout(SCENARIO_DIR / "lqg.toml"), block_layout(import_ssp(archive, warn=lambda m: None))
+    assert [(b.name, b.model, b.feedthrough, b.held) for b in ssp.boxes] == [
+        (b.name, b.model, b.feedthrough, b.held) for b in toml.boxes]
+    assert {(a.source, a.target): a.pairs for a in ssp.arrows} == {(a.source, a.target): a.pairs for a in toml.arrows}
+    assert main(["diagram", str(archive), "-o", str(tmp_path / "ssp.png")]) == 0
+    assert (tmp_path / "ssp.png").read_bytes()[:8] == PNG
