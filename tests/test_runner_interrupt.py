@@ -32,6 +32,7 @@ LQG = ROOT / "scenarios" / "lqg.toml"
 TRIES = 20
 STOP_S = 300.0                      # 30000 steps: a run that is not interrupted takes far longer than a try
 READY = re.compile(r"(\d+) percent  t = ")
+QUIET_NOISE = {"noise": {"variance1": 1e-6, "variance2": 1e-6}}   # balanced for all of STOP_S (long_lqg)
 
 
 def _toml(value):
@@ -46,7 +47,9 @@ def _toml(value):
 
 def long_lqg(tmp_path):
     """lqg.toml with stop_s = STOP_S, absolute FMU paths and the design done once here: its K, Ad, M, ... are
-    written as component values and [design] is dropped, so no try imports python-control (cheap tries)."""
+    written as component values and [design] is dropped, so no try imports python-control (cheap tries). The noise
+    variance is 1e-6, not the paper's 1e-3: with it the paper's LQG falls at t = 7.35 s and its plant diverges at
+    17.96 s, so a SIGINT that comes later (a loaded machine) would meet a run that had already failed."""
     designed = designed_values(load_scenario(LQG))
     data = tomllib.loads(LQG.read_text())
     data.pop("design")
@@ -54,7 +57,7 @@ def long_lqg(tmp_path):
     lines = [f"{key} = {_toml(data[key])}" for key in ("title", "connections")]
     lines += ["[experiment]"] + [f"{k} = {_toml(v)}" for k, v in data["experiment"].items()]
     for name, comp in data["components"].items():
-        values = {**comp.get("values", {}), **designed.get(name, {})}
+        values = {**comp.get("values", {}), **designed.get(name, {}), **QUIET_NOISE.get(name, {})}
         lines += [f"[components.{name}]", f"fmu = {_toml(str((LQG.parent / comp['fmu']).resolve()))}",
                   f"[components.{name}.values]"] + [f"{k} = {_toml(v)}" for k, v in values.items()]
     lines += ["[metrics]"] + [f"{k} = {_toml(v)}" for k, v in data["metrics"].items()]
