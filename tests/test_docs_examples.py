@@ -268,10 +268,10 @@ def workspace(tmp_path_factory):
 
 
 def _marks(example):
-    if example.mark == "slow":
-        return [pytest.mark.slow]
+    if example.mark == "slow":   # a long command: its Python version is tested by the fast tests
+        return [pytest.mark.slow, pytest.mark.once]
     if example.mark == "long":
-        return [pytest.mark.slow, pytest.mark.skipif(not os.environ.get("PENDUBOT_DOCS_LONG"),
+        return [pytest.mark.slow, pytest.mark.once, pytest.mark.skipif(not os.environ.get("PENDUBOT_DOCS_LONG"),
                                                      reason=f"{example.reason}: set PENDUBOT_DOCS_LONG=1")]
     return []
 

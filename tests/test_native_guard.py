@@ -123,6 +123,7 @@ def test_instances_freed_from_an_exit_handler_with_long_paths_20_of_20(built_fmu
 
 
 @pytest.mark.slow
+@pytest.mark.once   # a C host and the system's libpython: the same on every CI Python
 @pytest.mark.parametrize("mode", ["free-then-exit", "free-at-exit"])
 def test_valgrind_memcheck_reports_no_error_over_a_whole_run(built_fmus, host_spec, request, tmp_path, mode):
     # valgrind first: without it the test skips (or fails with PENDUBOT_REQUIRE_VALGRIND) whatever else is missing

@@ -128,7 +128,8 @@ def samples(tmp_path_factory):
     return get
 
 
-EACH_SAMPLE = pytest.mark.parametrize("name", [pytest.param("noise", marks=pytest.mark.slow), "mass_errors"])
+SLOW = (pytest.mark.slow, pytest.mark.once)   # numbers of the batch engine: the same on every CI Python
+EACH_SAMPLE = pytest.mark.parametrize("name", [pytest.param("noise", marks=SLOW), "mass_errors"])
 
 
 @EACH_SAMPLE
@@ -149,6 +150,7 @@ def test_the_papers_lqg_fails_the_same_check(samples, name):
 
 
 @pytest.mark.slow
+@pytest.mark.once
 def test_the_torque_ratio_is_the_readmes(samples):
     cells = samples("noise")
     ratios = {level: median_torque(cells["lqr_noisy", level]) / median_torque(cells["lqg_tuned", level])
