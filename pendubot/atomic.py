@@ -1,12 +1,13 @@
 """Files written so that a crash or a full disk never leaves a half-written result: write beside the target, then
 rename. Also the checks made before a run writes anything, and strict JSON."""
+import errno
 import json
 import math
 import os
 from contextlib import contextmanager
 from pathlib import Path
 
-from pendubot.errors import PendubotError, environment_fault
+from pendubot.errors import EnvironmentFault, environment_fault
 
 
 @contextmanager
@@ -38,19 +39,22 @@ def write_json(path, obj):
         tmp.write_text(text)
 
 
-def writable_folder(path, what="the output folder"):
+def writable_folder(path, what="the output folder", other="folder"):
     """Create folder path (and its parents) if needed and check that files can be written in it; a file in the
-    way, a missing permission or a read-only disk raises a PendubotError naming `what` and the fix. Returns it."""
+    way, a missing permission or a read-only disk raises a PendubotError naming `what` and the fix (give another
+    `other`: how the caller names the folder, e.g. --out). Returns it."""
     path = Path(path)
     for parent in [path, *path.parents]:
         if parent.exists() and not parent.is_dir():
-            raise PendubotError(f"{what} {path}: {parent} is a file, not a folder; remove it or choose another "
-                                f"folder")
+            where = f"{path} is" if parent == path else f"{path}: {parent} is"
+            fault = EnvironmentFault(f"{what} {where} a file, not a folder; remove it or give another {other}")
+            fault.errno = errno.ENOTDIR
+            raise fault
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = path / f".pendubot-probe-{os.getpid()}"
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise environment_fault(exc, f"{what} {path} cannot be written") from None
+        raise environment_fault(exc, f"{what} {path} cannot be written (give another {other})") from None
     return path

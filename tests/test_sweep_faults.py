@@ -103,7 +103,7 @@ def test_a_file_where_the_results_folder_should_be_is_refused_before_any_run(sma
         blocked.write_text("a file")
     assert sw.main([str(small), "--workers", "0", "--out", str(out), "--no-plots"]) == 2
     captured = capsys.readouterr()
-    assert captured.err == (f"pendubot sweep: the sweep's results folder: {blocked} is a file, not a folder; "
+    assert captured.err == (f"pendubot sweep: the sweep's results folder {blocked} is a file, not a folder; "
                             "remove it or give another --out\n")
     assert "runs" not in captured.out   # refused before anything ran
     assert blocked.read_text() == "a file"
@@ -117,8 +117,8 @@ def test_a_results_folder_that_cannot_be_created_is_refused_before_any_run(small
     out = tmp_path / "file" / "out"   # its parent is a file
     assert sw.main([str(small), "--workers", "0", "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"pendubot sweep: the sweep's results folder {out} cannot be written (give another --out)")
-    assert "Not a directory" in err and one_line(err)
+    assert err == (f"pendubot sweep: the sweep's results folder {out}: {tmp_path / 'file'} is a file, not a folder; "
+                   "remove it or give another --out\n")
 
 
 def test_a_full_disk_mid_sweep_stops_with_one_line_that_says_where_every_run_is(small, tmp_path, capsys,

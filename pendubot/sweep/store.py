@@ -6,7 +6,7 @@ import time
 import uuid
 from pathlib import Path
 
-from pendubot.atomic import replacing
+from pendubot.atomic import replacing, writable_folder
 from pendubot.provenance import provenance
 
 NONDETERMINISTIC_COLUMNS = ("wall_s", "cpu_s", "worker", "worker_peak_rss_mb", "finished_at")
@@ -94,20 +94,9 @@ def _set_aside(part):
 def check_out_dir(out, timeseries=False, name="out_dir="):
     """Before any run: the results folder, its parts/ (and timeseries/) are folders, created if missing, that this
     process can write in. Raises EnvironmentFault (one line; name: how the caller gives the folder)."""
-    from pendubot.errors import EnvironmentFault, environment_fault
     out = Path(out)
     for folder in [out, out / "parts"] + ([out / "timeseries"] if timeseries else []):
-        if folder.exists() and not folder.is_dir():
-            raise EnvironmentFault(f"the sweep's results folder: {folder} is a file, not a folder; remove it or "
-                                   f"give another {name}")
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            probe = folder / f".write-probe-{os.getpid()}"
-            probe.write_bytes(b"")
-            probe.unlink()
-        except OSError as exc:
-            raise environment_fault(exc, f"the sweep's results folder {folder} cannot be written (give another "
-                                         f"{name})") from None
+        writable_folder(folder, "the sweep's results folder", name)
 
 
 def save_elsewhere(rows, name):
