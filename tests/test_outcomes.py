@@ -220,3 +220,12 @@ def test_the_harness_reports_mistakes_as_pendubot_errors(tmp_path):
         assert fmu.step(0.01)
         with pytest.raises(UsageError):
             fmu.step(0.02)
+
+
+def test_export_ssp_refuses_a_folder_or_a_blocked_path_before_it_packs(tmp_path, capsys):
+    """Before: `'<out>.tmp' '<out>': Is a directory`, naming a temporary file the user never gave."""
+    (tmp_path / "file").write_text("")
+    for out, says in ((tmp_path, "is a folder; name the .ssp file to write"),
+                      (tmp_path / "file" / "x.ssp", "is a file, not a folder; remove it or give another -o")):
+        code, stdout, err = run_cli(capsys, "export-ssp", NOMINAL, "-o", str(out))
+        assert code == EXIT_INPUT and stdout == "" and says in one_line(err) and ".tmp" not in err
