@@ -43,8 +43,8 @@ MARKER = re.compile(r"<!--\s*(not run|slow|long)\s*:\s*(.*?)\s*-->", re.S)
 COMMAND = re.compile(r"^(\.venv/bin/\w|\.ci/|make(\s|$)|python3?\s+(-m\s|\S+\.py)|[A-Z][A-Z0-9_]*=\S*\s)")
 FENCE = re.compile(r"^(\s*)```\s*([\w+-]*)\s*$")
 REPO_FILE = re.compile(r"\b((?:tools|benchmarks|scenarios|tests|native|docs)/[\w./-]+\.\w+)")
-IGNORED = {".git", "results", "cross-check", "build", "dist", ".pytest_cache", ".hypothesis", "__pycache__",
-           ".ruff_cache", ".mypy_cache"}
+IGNORED = {".git", ".pytest_cache", ".hypothesis", "__pycache__", ".ruff_cache", ".mypy_cache"}
+IGNORED_AT_TOP = {"results", "cross-check", "build", "dist"}   # outputs; pendubot/build/ is source
 
 
 @dataclass(frozen=True)
@@ -252,7 +252,8 @@ def workspace(tmp_path_factory):
     (folder, environment)."""
     ws = tmp_path_factory.mktemp("docs") / "checkout"
     shutil.copytree(ROOT, ws, symlinks=True, ignore=lambda folder, names: [
-        n for n in names if n in IGNORED or n.startswith(".venv") or n.endswith(".egg-info")])
+        n for n in names if n in IGNORED or (n in IGNORED_AT_TOP and Path(folder) == ROOT)
+        or n.startswith(".venv") or n.endswith(".egg-info")])
     real_bin = Path(sys.executable).parent
     shim = ws / ".venv" / "bin"
     shim.mkdir(parents=True)
@@ -262,7 +263,9 @@ def workspace(tmp_path_factory):
             wrapper = shim / program.name
             wrapper.write_text(f'#!/bin/sh\nexec "{program}" "$@"\n')
             wrapper.chmod(wrapper.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
-    env = dict(os.environ, PYTHONPATH=str(ws), PENDUBOT_DOCS_EXAMPLE="1", MPLBACKEND="Agg",
+    # not the make variables of a `make test` this runs under (CI's VENV=.venv-3.12 would name no venv here)
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEOVERRIDES")}
+    env.update(PYTHONPATH=str(ws), PENDUBOT_DOCS_EXAMPLE="1", MPLBACKEND="Agg",
                PATH=os.pathsep.join([str(shim), os.environ.get("PATH", "")]))
     return ws, env
 
