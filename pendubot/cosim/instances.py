@@ -103,7 +103,7 @@ class _Pool:
 
     def _free(self, keys):
         for key in keys:
-            for slave, log_name in self.idle.pop(key):
+            for slave, log_name in self.idle.pop(key, ()):
                 try:
                     slave.freeInstance()
                 except Exception:

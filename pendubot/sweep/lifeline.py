@@ -102,20 +102,39 @@ def _main_hidden():
 
 
 _LEAVING = threading.Lock()
+# The exit handlers run once: a SIGTERM thread and the pool's own exit can race, and multiprocessing's atexit
+# handler runs the Finalize of stay_with_parent, which calls them again in the same thread (hence reentrant).
+_HANDLERS = threading.RLock()
+_handlers_ran = False
+
+
+LEAVE_WAIT_S = 10.0   # how long leave waits for exit handlers another thread is running before it exits anyway
 
 
 def leave(code=1):
-    """Run the process's exit handlers (removing the FMUs' extracted folders), then exit at once."""
+    """Run the process's exit handlers (removing the FMUs' extracted folders), then exit at once. Exit handlers
+    that another thread runs and that do not finish within LEAVE_WAIT_S (stuck on a dead parent) are left: a
+    later process removes what they would have (pendubot.tempdirs)."""
     if _LEAVING.acquire(blocking=False):
         try:
-            _exit_handlers()
+            _exit_handlers(LEAVE_WAIT_S)
         finally:
             os._exit(code)
 
 
-def _exit_handlers():
+def _exit_handlers(wait_s=-1):
+    """The process's exit handlers, once; a second caller waits until the first call has finished them (at most
+    wait_s seconds; -1: for as long as it takes)."""
+    global _handlers_ran
     import atexit
-    atexit._run_exitfuncs()
+    if not _HANDLERS.acquire(timeout=wait_s):
+        return
+    try:
+        if not _handlers_ran:
+            _handlers_ran = True
+            atexit._run_exitfuncs()
+    finally:
+        _HANDLERS.release()
 
 
 def stay_with_parent(parent_pid=None, poll_s=1.0):
