@@ -261,4 +261,5 @@ def test_a_real_full_disk_mid_sweep_loses_no_run(tmp_path):
     elsewhere = pq.read_table(unsaved[0]).num_rows
     assert (f"the sweep stopped: {recorded} finished runs are kept in {mnt}/out/parts, the {elsewhere} not written "
             f"there in {unsaved[0]}") in line
-    assert elsewhere > 0 and recorded + elsewhere < 300   # (how many fit before the disk is full varies)
+    # how many runs finish before the disk is full varies with the machine's speed: all 300 may (CI saw 171 + 129)
+    assert elsewhere > 0 and recorded + elsewhere <= 300
