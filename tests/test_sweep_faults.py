@@ -213,6 +213,8 @@ def test_the_outcome_of_failed_and_swing_up_rows():
         failed = _outcome(Failure.FMU_ERROR, "x", fell)
         assert (failed["outcome"], failed["success"], failed["error_kind"]) == ("failed", False, "diverged")
     assert _outcome(Failure.FMU_ERROR, "x", {"balanced": True, "fell_at_s": float("nan")})["error_kind"] == "fmu_error"
+    # the runner marks every run that stopped early balanced = false; one that never left the region is no divergence
+    assert _outcome(Failure.FMU_ERROR, "x", {"balanced": False, "fell_at_s": float("nan")})["error_kind"] == "fmu_error"
     assert _outcome(Failure.NONE, "", {"rms_u": float("nan")})["metric.rms_u"] is None   # null, as in metrics.json
 
 

@@ -122,8 +122,11 @@ def timing(t0, cpu0, share=1.0):
 def _outcome(failure, error, metrics):
     """status, outcome (pendubot.run.outcome, as the runner judges it), success (the outcome's), error_kind, error
     and the metric.* columns."""
+    # fell_at_s says whether the state had left the balance region (a failed run has balanced false whatever it
+    # did); metrics without it (rows of older sweeps) have only balanced to tell
     fell_at = metrics.get("fell_at_s")
-    fell = metrics.get("balanced") is False or (fell_at is not None and math.isfinite(fell_at))
+    fell = (fell_at is not None and math.isfinite(fell_at)) if "fell_at_s" in metrics else \
+        metrics.get("balanced") is False
     if failure == Failure.FMU_ERROR and fell:
         failure = Failure.DIVERGED   # the state had left the balance region before the FMU gave up
     status = "ok" if failure == Failure.NONE else "failed"
