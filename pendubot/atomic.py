@@ -7,7 +7,7 @@ import os
 from contextlib import contextmanager
 from pathlib import Path
 
-from pendubot.errors import EnvironmentFault, environment_fault
+from pendubot.errors import EnvironmentFault, UsageError, environment_fault
 
 
 @contextmanager
@@ -37,6 +37,16 @@ def write_json(path, obj):
     text = json.dumps(strict(obj), indent=2, sort_keys=True, allow_nan=False) + "\n"
     with replacing(path) as tmp:
         tmp.write_text(text)
+
+
+def file_to_write(path, what, example, other):
+    """Path of a file about to be written (`what`, e.g. "PNG"): not a folder, in a folder that can be written
+    (created if needed; writable_folder). example: a file name to suggest; other: how the caller names the path."""
+    path = Path(path)
+    if path.is_dir():
+        raise UsageError(f"{path} is a folder; name the {what} to write, e.g. {path / example}")
+    writable_folder(path.parent, f"the {what}'s folder", other)
+    return path
 
 
 def writable_folder(path, what="the output folder", other="folder"):

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from pendubot import BUILD_ROOT, DATA_ROOT, SCENARIO_DIR, SOURCE_ROOT, __version__
-from pendubot.errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_RUN_FAILED, PendubotError, UsageError
-from pendubot.errors import describe_os_error
+from pendubot.errors import (EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_RUN_FAILED, PendubotError, UsageError,
+                             describe_os_error)
 
 
 def cmd_build(args):
@@ -76,13 +76,18 @@ def _exit_code(results):
     return EXIT_OK if all(r.outcome.success for r in results) else EXIT_RUN_FAILED
 
 
+def _scenario(path, overrides=None):
+    """The Scenario of a scenario file or shipped name, or of an SSP 1.0 archive (ours or another tool's)."""
+    if str(path).lower().endswith(".ssp"):
+        from pendubot.interop.ssp_import import import_ssp
+        return import_ssp(path, warn=_warn, overrides=overrides)
+    from pendubot.cosim.scenario import load_scenario
+    return load_scenario(path, overrides)
+
+
 def cmd_run(args):
     from pendubot.run.runner import run_scenario
-    scenario, overrides = args.scenario, _parse_sets(args.set)
-    if str(scenario).lower().endswith(".ssp"):   # an SSP 1.0 archive, ours or another tool's
-        from pendubot.interop.ssp_import import import_ssp
-        scenario = import_ssp(scenario, warn=_warn, overrides=overrides)
-    result = run_scenario(scenario, out_dir=args.out, overrides=overrides, plot=args.plot,
+    result = run_scenario(_scenario(args.scenario, _parse_sets(args.set)), out_dir=args.out, plot=args.plot,
                           progress=sys.stderr.isatty(), mode=args.mode, observers=args.observers, warn=_warn)
     _report(result)
     for key in TABLE_METRICS:
@@ -123,19 +128,11 @@ def cmd_export_ssp(args):
 def cmd_diagram(args):
     """The scenario's block diagram (the paper's Figure 5 for scenarios/lqg.toml), drawn from its wiring."""
     from dataclasses import replace
-    from pendubot.cosim.scenario import load_scenario
+    from pendubot.atomic import file_to_write
     from pendubot.run.diagram import block_diagram
-    if str(args.scenario).lower().endswith(".ssp"):   # an SSP 1.0 archive: the wiring it holds
-        from pendubot.interop.ssp_import import import_ssp
-        scenario = import_ssp(args.scenario, warn=_warn)
-    else:
-        scenario = load_scenario(args.scenario)
+    scenario = _scenario(args.scenario)
     scenario = replace(scenario, mode=args.mode or scenario.mode)
-    out = Path(args.output or f"{Path(args.scenario).stem}_block_diagram.png")
-    if out.is_dir():
-        raise UsageError(f"-o {out} is a folder; name the PNG to write, e.g. -o {out / 'diagram.png'}")
-    from pendubot.atomic import writable_folder
-    writable_folder(out.parent, "the diagram's folder")
+    out = file_to_write(args.output or f"{Path(args.scenario).stem}_block_diagram.png", "PNG", "diagram.png", "-o")
     print(f"wrote {block_diagram(scenario, out)}")
 
 
@@ -233,12 +230,12 @@ def main(argv=None, observers=()):
     except PendubotError as exc:   # a mistake of input or a fault of the environment: one line, no traceback
         print(f"pendubot {args.command}: {exc}", file=sys.stderr)
         return exc.exit_code
+    except BrokenPipeError:   # the reader of stdout went away (`| head`): nothing left to say to it (an OSError too)
+        sys.stdout = None
+        return EXIT_RUN_FAILED
     except OSError as exc:
         print(f"pendubot {args.command}: {describe_os_error(exc)}", file=sys.stderr)
         return EXIT_INPUT
-    except BrokenPipeError:   # the reader of stdout went away (`| head`): nothing left to say to it
-        sys.stdout = None
-        return EXIT_RUN_FAILED
     except MemoryError:
         print(f"pendubot {args.command}: out of memory; make the run smaller (a larger experiment.step_s, a "
               f"shorter stop_s, fewer recorded variables) or free memory", file=sys.stderr)

@@ -23,11 +23,10 @@ from pathlib import Path
 
 from lxml import etree
 
-from pendubot.atomic import replacing, writable_folder
+from pendubot.atomic import file_to_write, replacing
 from pendubot.cosim.scenario import Scenario, load_scenario
 from pendubot.cosim.toml_file import key_name
 from pendubot.cosim.values import value_problem
-from pendubot.errors import UsageError
 from pendubot.interop.ssp_format import (CONNECTOR_KINDS, CONNECTOR_TYPES, FMU_TYPE, NSMAP, OSP_ANNOTATION,
                                          PARAMETER_SET_NAME, PARAMETER_SET_TYPE, PB_ANNOTATION,
                                          PB_NS, SETTABLE, SSD_NAME, qname,
@@ -44,10 +43,7 @@ def export_ssp(scenario_path, out_file, overrides=None, warn=print):
     out_file."""
     from pendubot.design.block import designed_values
 
-    out = Path(out_file)
-    if out.is_dir():   # checked first: nothing is designed or packed for a path that cannot take the archive
-        raise UsageError(f"{out} is a folder; name the .ssp file to write, e.g. {out / 'scenario.ssp'}")
-    writable_folder(out.parent, "the archive's folder", "-o")
+    out = file_to_write(out_file, ".ssp file", "scenario.ssp", "-o")   # first: nothing is designed for a bad path
     scenario = scenario_path if isinstance(scenario_path, Scenario) else load_scenario(scenario_path, overrides)
     if scenario.events:
         raise scenario.error(("events",), "SSP 1.0 has no timed events and libcosim would not apply them; export "
