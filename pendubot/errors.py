@@ -60,6 +60,11 @@ _FIXES = {
 }
 
 
+def one_line(text):
+    """text (an exception's message, a tool's output) with every run of whitespace, newlines too, as one space."""
+    return " ".join(str(text).split())
+
+
 def describe_os_error(exc, doing=""):
     """One line for an OSError: what was being done, on which path, the system's reason and what to change."""
     where = " ".join(f"'{p}'" for p in (exc.filename, exc.filename2) if p)

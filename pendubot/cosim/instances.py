@@ -9,6 +9,7 @@ from fmpy import extract, read_model_description
 
 from pendubot import tempdirs
 from pendubot.cosim.scenario import ScenarioError
+from pendubot.errors import one_line
 from pendubot.fmi import logger
 from pendubot.fmi.instance import FmuInstance, Status
 
@@ -156,6 +157,6 @@ def extracted(path):
             tempdirs.remove(folder)
             if not isinstance(exc, Exception):
                 raise
-            raise ScenarioError(f"{path}: the FMU cannot be extracted ({' '.join(str(exc).split())}); "
+            raise ScenarioError(f"{path}: the FMU cannot be extracted ({one_line(exc)}); "
                                 "rebuild or re-export it") from None
     return _EXTRACTED[key]

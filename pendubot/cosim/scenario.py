@@ -21,7 +21,9 @@ from pendubot.cosim.toml_file import TomlFile
 from pendubot.errors import PendubotError
 from pendubot.shipped import resolve
 
-CONNECTION = re.compile(r"^\s*([A-Za-z_][\w]*)\.([\w.\[\]]+)\s*->\s*([A-Za-z_][\w]*)\.([\w.\[\]]+)\s*$")
+INSTANCE_NAME = r"[A-Za-z_][\w]*"    # a component's name in a scenario
+VARIABLE_NAME = r"[\w.\[\]]+"       # the variable part of "inst.variable" (FMI structured names)
+CONNECTION = re.compile(rf"^\s*({INSTANCE_NAME})\.({VARIABLE_NAME})\s*->\s*({INSTANCE_NAME})\.({VARIABLE_NAME})\s*$")
 
 
 class ScenarioError(PendubotError, ValueError):

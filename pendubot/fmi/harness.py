@@ -92,7 +92,7 @@ class FmuHarness:
     def _check_alive(self):
         if self.fatal:
             raise FmuError(f"{self.path.name} failed with fmi2Fatal ({self.errors()[-1:]}); the instance is gone, "
-                               "and calling it could crash the process")
+                           "and calling it could crash the process")
 
     def set(self, **values):
         """Set by name; returns the worst status (fmi2Error for a value the FMU refuses)."""

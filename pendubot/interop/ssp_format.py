@@ -11,6 +11,7 @@ document that is used is the document that was checked.
 from lxml import etree
 
 from pendubot.cosim.scenario import ScenarioError
+from pendubot.errors import one_line
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -52,13 +53,13 @@ def validate_ssd(archive, ssd_bytes):
     try:
         validate_tree(root, "SystemStructureDescription.xsd")
     except Exception as exc:
-        raise ScenarioError(f"{ssp_file}: not a valid SSP 1.0 archive: {_one_line(exc)}") from None
+        raise ScenarioError(f"{ssp_file}: not a valid SSP 1.0 archive: {one_line(exc)}") from None
     for pset in root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", NSMAP):
         try:
             validate_tree(etree.fromstring(etree.tostring(pset)), "SystemStructureParameterValues.xsd")
         except Exception as exc:
             raise ScenarioError(f"{ssp_file}: inline parameter set {pset.get('name')!r} is not a valid "
-                                f"ssv:ParameterSet: {_one_line(exc)}") from None
+                                f"ssv:ParameterSet: {one_line(exc)}") from None
     for connector in root.iterfind(".//ssd:Connector", NSMAP):
         if not any(connector.find(f"ssc:{t}", NSMAP) is not None for t in CONNECTOR_TYPES + ("Enumeration",)):
             raise ScenarioError(f"{ssp_file}: connector {connector.get('name')!r} has no type element "
@@ -84,9 +85,6 @@ def validate_tree(root, schema_file):
     from fmpy.ssp.ssd import validate_tree as fmpy_validate_tree
     fmpy_validate_tree(root, schema_file)
 
-
-def _one_line(exc):
-    return " ".join(str(exc).split())
 
 
 def osp_step(root):

@@ -13,15 +13,16 @@ import re
 from pathlib import Path
 
 from pendubot import tempdirs
+from pendubot.cosim import scenario as scenario_file
 from pendubot.cosim.scenario import ScenarioError, scenario_from_file
 from pendubot.cosim.toml_file import TomlFile
-from pendubot.errors import PendubotError, environment_fault
+from pendubot.errors import PendubotError, environment_fault, one_line
 from pendubot.interop.ssp_archive import SspArchive
 from pendubot.interop.ssp_format import (FMU_TYPE, NSMAP, PARAMETER_SET_TYPE, PB_ANNOTATION, PB_NS, SSD_NAME,
                                          osp_step, parse_xml, validate_ssd, validate_tree)
 
-INSTANCE_NAME = re.compile(r"[A-Za-z_]\w*")      # a scenario's instance names (pendubot.cosim.scenario)
-VARIABLE_NAME = re.compile(r"[\w.\[\]]+")        # the variable part of "inst.variable" in a scenario
+INSTANCE_NAME = re.compile(scenario_file.INSTANCE_NAME)   # what a scenario's connections take
+VARIABLE_NAME = re.compile(scenario_file.VARIABLE_NAME)
 COMPONENT_METRICS = ("plant", "estimate", "measured", "supervisor")   # [metrics] keys that name a component
 
 
@@ -205,7 +206,7 @@ class _Import:
             validate_tree(tree, "SystemStructureParameterValues.xsd")
         except Exception as exc:
             raise ScenarioError(f"{self.archive.path}: {member}: not a valid ssv:ParameterSet: "
-                                f"{' '.join(str(exc).split())}") from None
+                                f"{one_line(exc)}") from None
         return tree
 
     def _parameter_value(self, param, comp_name, pname):

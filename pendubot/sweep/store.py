@@ -7,6 +7,7 @@ import uuid
 from pathlib import Path
 
 from pendubot.atomic import replacing, writable_folder
+from pendubot.errors import one_line
 from pendubot.provenance import provenance
 
 NONDETERMINISTIC_COLUMNS = ("wall_s", "cpu_s", "worker", "worker_peak_rss_mb", "finished_at")
@@ -74,7 +75,7 @@ def read_rows(parts_dir, log=None):
 
 
 def _one_line(exc):
-    return " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+    return one_line(f"{type(exc).__name__}: {exc}")[:300]
 
 
 def _set_aside(part):
@@ -126,7 +127,7 @@ class PartWriter:
     def add(self, row, flush=True):
         row["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
         self.buffer.append(row)
-        if flush and len(self.buffer) >= self.max_rows or time.perf_counter() - self.last >= self.flush_s:
+        if flush and (len(self.buffer) >= self.max_rows or time.perf_counter() - self.last >= self.flush_s):
             self.flush()
 
     def flush(self):
