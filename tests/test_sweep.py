@@ -305,6 +305,31 @@ def test_pool_survives_a_crashing_and_a_hanging_run(tmp_path):
     assert [r["status"] for r in after] == ["ok", "ok", "failed", "ok", "ok"]
 
 
+def terminated_early(spec):
+    """Worker function: SIGTERM reaches the worker as it would before its initializer has run (the pool kills its
+    workers when a run hangs, also those just started)."""
+    import signal
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(5)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the forkserver's SIGTERM handling is Linux's")
+def test_a_terminated_worker_leaves_the_sweep_process_folders_alone(tmp_path):
+    """A worker is forked from the forkserver: SIGTERM there ends only the worker. (CI saw the forkserver's own
+    handler, inherited by a worker, remove the sweep process's multiprocessing folder, and every later pool in that
+    process fail with FileNotFoundError.)"""
+    from multiprocessing import util
+    text = 'base = "@S/lqr_nominal.toml"\n[experiment]\nstop_s = 0.1\n[axes]\n"plant.m2" = [0.07]\n'
+    result = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "out", executor=sw.LocalPoolExecutor(1),
+                          fn=terminated_early, progress=False, plots=False, engine="fmu")
+    assert result.table.to_pylist()[0]["error_kind"] == "crash"
+    assert os.path.isdir(util.get_temp_dir())
+    again = sw.run_sweep(write_sweep(tmp_path, text), out_dir=tmp_path / "again", workers=1, progress=False,
+                         plots=False)
+    assert again.table.to_pylist()[0]["status"] == "ok"
+
+
 # --- results: parts, resume, same numbers on every backend ----------------------------------------------------------
 def test_interrupted_sweep_resumes_without_redoing_finished_runs(tmp_path):
     path, out = write_sweep(tmp_path, SMALL), tmp_path / "out"

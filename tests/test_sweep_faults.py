@@ -160,6 +160,25 @@ def test_a_full_disk_mid_sweep_stops_with_one_line_that_says_where_every_run_is(
     assert (done.runs_skipped, done.runs_done_now) == (2, 6) and done.complete
 
 
+class PoolThatCannotStartMoreWorkers(sw.InlineExecutor):
+    """Runs the first run, then fails as a pool does whose next worker process cannot start (EMFILE)."""
+
+    def run(self, specs, fn=sw.run_spec):
+        yield fn(specs[0])
+        raise OSError(errno.EMFILE, os.strerror(errno.EMFILE))
+
+
+def test_an_executor_that_fails_is_not_taken_for_a_write_and_keeps_the_runs_so_far(small, tmp_path):
+    with pytest.raises(EnvironmentFault) as caught:
+        run(small, tmp_path / "out", executor=PoolThatCannotStartMoreWorkers())
+    kept = len(sw.read_rows(tmp_path / "out" / "parts"))   # the first task's runs (a chunk may hold several)
+    assert kept >= 1 and one_line(str(caught.value))
+    assert str(caught.value).startswith(f"running the sweep on {PoolThatCannotStartMoreWorkers().describe()}: Too "
+                                        "many open files (")
+    assert str(caught.value).endswith(f"; the sweep stopped: {kept} finished runs are kept in "
+                                      f"{tmp_path / 'out' / 'parts'}; then run again with resume=True")
+
+
 def _flush_every_run(init):
     def flushing(self, parts_dir, flush_s=1.0, max_rows=200):
         init(self, parts_dir, flush_s=0.0, max_rows=1)

@@ -219,4 +219,7 @@ def forkserver_follows_parent(frame):
         os._exit(128 + signum)
 
     signal.signal(signal.SIGTERM, on_sigterm)
+    # the workers it forks must not inherit on_sigterm: SIGTERM before their own handling is set up (the pool kills
+    # a just-started worker) would remove the sweep process's folder, which all its later pools need
+    os.register_at_fork(after_in_child=lambda: signal.signal(signal.SIGTERM, signal.SIG_DFL))
     set_parent_death_signal(signal.SIGTERM)

@@ -217,9 +217,10 @@ def _write_verification(out, table, sample):
 def _execute(executor, todo, fn, out, bar, log, recorded_before, say=naming()):
     """Run todo on the executor, writing each row (and its time series) to out/parts as it comes. On Ctrl-C the
     rows so far are kept and KeyboardInterrupt is raised again. When writing fails (a full disk), the sweep stops:
-    the rows not written go to a file in the temporary folder, and EnvironmentFault says where everything is."""
+    the rows not written go to a file in the temporary folder, and EnvironmentFault says where everything is. An
+    OSError of the executor itself (its worker processes cannot start) is an EnvironmentFault naming the executor."""
     writer = PartWriter(out / "parts")
-    interrupted, failed, writing = False, None, out / "parts"
+    interrupted, failed, stopped, writing = False, None, None, out / "parts"
     try:
         if todo:
             with executor:
@@ -231,18 +232,23 @@ def _execute(executor, todo, fn, out, bar, log, recorded_before, say=naming()):
                             if series is not None:
                                 writing = out / "timeseries"
                                 write_timeseries(out, row["run_id"], series)
-                        except OSError:
+                        except OSError as exc:
                             writer.add(row, flush=False)   # the row is kept all the same
-                            raise
+                            raise _WriteFailed() from exc
                         writing = out / "parts"
-                        writer.add(row)
+                        try:
+                            writer.add(row)   # in its buffer also when the flush fails
+                        except OSError as exc:
+                            raise _WriteFailed() from exc
                         bar.update(row)
     except KeyboardInterrupt:
         interrupted = True
+    except _WriteFailed as exc:
+        failed = exc.__cause__
     except PendubotError:   # e.g. a scheduler that does not answer (an EnvironmentFault, an OSError too)
         raise
-    except OSError as exc:   # writing a part file or a time series
-        failed = exc
+    except OSError as exc:   # the executor's own (e.g. a worker process that cannot start)
+        stopped = exc
     finally:
         try:
             writer.flush()
@@ -251,10 +257,18 @@ def _execute(executor, todo, fn, out, bar, log, recorded_before, say=naming()):
         bar.close()
     if failed is not None:
         raise _unsaved(failed, writing, writer, out, recorded_before, say)
+    if stopped is not None:
+        raise EnvironmentFault(f"{describe_os_error(stopped, 'running the sweep on ' + executor.describe())}; the "
+                               f"sweep stopped: {recorded_before + writer.written} finished runs are kept in "
+                               f"{out / 'parts'}; then run again with {say('resume')}")
     if interrupted:
         log(f"interrupted: {recorded_before + writer.written} of {bar.total} runs are recorded in {out}/parts; "
             f"run the same command with {say('resume')} to finish the others")
         raise KeyboardInterrupt
+
+
+class _WriteFailed(Exception):
+    """Writing a row or its time series failed (the OSError is its __cause__)."""
 
 
 def _unsaved(exc, writing, writer, out, recorded_before, say):
