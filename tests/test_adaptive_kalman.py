@@ -6,9 +6,12 @@ References:
   transition at th1 = 1.1 is the paper plant's with m1 = 0.11);
 - with the masses' prior tiny and no random walk the filter is the linear filter (pendubot_kalman) with the
   time-varying gain and Ad, Bd = upright_transition at th = (1, 1);
-- the mass columns J of the Jacobian F used by step (forward-mode derivatives, pendubot_adaptive_kalman.Dual):
-  read back from P(k+1|k) = F P F' + Qn with P the identity on the mass states and 0 elsewhere, against
+- the mass columns J of the Jacobian F used by step (analytic derivatives, pendubot_adaptive_kalman.Upright and
+  predict): read back from P(k+1|k) = F P F' + Qn with P the identity on the mass states and 0 elsewhere, against
   complex-step derivatives of the prediction (exact to rounding: no difference is taken, Squire and Trapp 1998);
+  and J, Ad and x(k+1|k) of akf.prediction against the filter's earlier implementation, forward-mode dual numbers
+  through pendubot_dynamics.linearize (`Dual` below, as it was in the module), and against Richardson-extrapolated
+  central differences;
 - learning: on the LINEAR upright model at the true masses (th = (1.2, 0.8)), stabilized by the paper's LQR and
   excited by a known sum of sines, the ratios are learned: a linear plant is exactly the filter's model family, so
   the masses are identifiable from its motion (in the loop, on the nonlinear plant and with the scenario's Qn,
@@ -88,8 +91,9 @@ def test_the_ratios_scale_the_models_masses(th1, th2, masses):
 def test_with_the_masses_known_it_is_the_linear_filter_with_the_time_varying_gain(sensors):
     # mass_std 1e-9, mass_walk 0: the mass ratios' variance is 1e-18, so the gain moves them by ~1e-18 (below an
     # ulp of 1) and their cross-covariance with x adds ~|J|^2 1e-18 to P (below an ulp of P's entries): measured,
-    # the two filters agree to the bit here. The tolerance, 1e-12 relative, leaves room for rounding in the
-    # 6-state sums; with mass_std = 1e-4 the estimates differ by 5e-7 relative and the test fails
+    # the two filters agree to 1.5e-14 relative here (they agreed to the bit before the covariance updates were
+    # written in blocks, issue 22: the sums are now in another order). The tolerance, 1e-12 relative, leaves room
+    # for rounding in the 6-state sums; with mass_std = 1e-4 the estimates differ by 5e-7 relative and the test fails
     rng = np.random.default_rng(21)
     Qn = np.diag([1e-6, 1e-5, 1e-6, 1e-5]).tolist()
     Rn = np.diag([1e-3, 2e-3, 1e-2, 2e-2])[:sensors, :sensors].tolist()
@@ -148,6 +152,132 @@ def test_the_mass_columns_of_the_jacobian_are_the_derivatives_of_the_prediction(
         # ~1e-16 |f| / 1e-6) are ~1e-9 off and would fail
         np.testing.assert_allclose(J, exact, rtol=0, atol=1e-13 * np.max(np.abs(exact)))
         assert np.all(np.max(np.abs(exact), axis=0) > 1e-4)   # both masses move the prediction
+
+
+class Dual:
+    """A value and its derivatives in (th1, th2): forward-mode differentiation. This is how the module computed J
+    before the analytic derivatives (pendubot_adaptive_kalman until issue 22), kept here as the reference."""
+    __slots__ = ("v", "d1", "d2")
+
+    def __init__(self, v, d1=0.0, d2=0.0):
+        self.v, self.d1, self.d2 = v, d1, d2
+
+    def __add__(self, o):
+        if isinstance(o, Dual):
+            return Dual(self.v + o.v, self.d1 + o.d1, self.d2 + o.d2)
+        return Dual(self.v + o, self.d1, self.d2)
+
+    __radd__ = __add__
+
+    def __sub__(self, o):
+        if isinstance(o, Dual):
+            return Dual(self.v - o.v, self.d1 - o.d1, self.d2 - o.d2)
+        return Dual(self.v - o, self.d1, self.d2)
+
+    def __rsub__(self, o):
+        return Dual(o - self.v, -self.d1, -self.d2)
+
+    def __neg__(self):
+        return Dual(-self.v, -self.d1, -self.d2)
+
+    def __mul__(self, o):
+        if isinstance(o, Dual):
+            return Dual(self.v * o.v, self.d1 * o.v + self.v * o.d1, self.d2 * o.v + self.v * o.d2)
+        return Dual(self.v * o, self.d1 * o, self.d2 * o)
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, o):
+        if isinstance(o, Dual):
+            q = self.v / o.v
+            return Dual(q, (self.d1 - q * o.d1) / o.v, (self.d2 - q * o.d2) / o.v)
+        return Dual(self.v / o, self.d1 / o, self.d2 / o)
+
+    def __rtruediv__(self, o):
+        q = o / self.v
+        return Dual(q, -q * self.d1 / self.v, -q * self.d2 / self.v)
+
+
+def dual_prediction(model, x, th1, th2, u, h):
+    """(x(k+1|k), Ad, J) as the module computed them before issue 22: pendubot_dynamics.linearize on Duals, the
+    4th-order series in Horner form with generic 4x4 products, x(k+1|k) = Ad x + Bd u differentiated forward."""
+    def parts(a):
+        return (a.v, a.d1, a.d2) if isinstance(a, Dual) else (a, 0.0, 0.0)
+
+    p = dyn.PendubotParameters(**{**model, "m1": Dual(th1, 1.0, 0.0) * model["m1"],
+                                  "m2": Dual(th2, 0.0, 1.0) * model["m2"]})
+    A, B = dyn.linearize(p)
+    Ah = [[a * h for a in row] for row in A]
+    identity = kf.identity(4)
+    S = identity
+    for k in (4.0, 3.0, 2.0):
+        S = kf.matadd(identity, [[v / k for v in row] for row in kf.matmul(Ah, S)])
+    Ad = kf.matadd(identity, kf.matmul(Ah, S))
+    Bd = [[h * kf.dot(row, [b[0] for b in B])] for row in S]
+    x_next = [parts(kf.dot(row, x) + b[0] * u) for row, b in zip(Ad, Bd)]
+    return ([xn[0] for xn in x_next], [[parts(a)[0] for a in row] for row in Ad],
+            [[xn[1], xn[2]] for xn in x_next])
+
+
+def richardson(model, x, th1, th2, u, h, e=3e-3):
+    """d x(k+1|k)/d(th1, th2) by central differences with steps e and e/2, Richardson-extrapolated (error
+    O(e^4) plus rounding ~1e-16 |x(k+1|k)| / e)."""
+    def f(t1, t2):
+        return np.array(akf.prediction(model, x, t1, t2, u, h)[0])
+
+    columns = []
+    for d in ((1.0, 0.0), (0.0, 1.0)):
+        def central(s):
+            return (f(th1 + s * d[0], th2 + s * d[1]) - f(th1 - s * d[0], th2 - s * d[1])) / (2 * s)
+        columns.append((4 * central(e / 2) - central(e)) / 3)
+    return np.stack(columns, axis=1)
+
+
+@pytest.mark.parametrize("th1, th2", [(1.0, 1.0), (1.3, 0.7), (0.6, 1.4), (0.5, 1.5)])
+def test_the_analytic_jacobian_is_the_dual_number_one(th1, th2):
+    rng = np.random.default_rng(22)
+    model = {**MODEL, "m2": 0.09, "b1": 0.01, "b2": 0.02}
+    for _ in range(5):
+        x, u = rng.normal(0.0, 0.3, 4).tolist(), float(rng.normal(0.0, 0.5))
+        x_next, F = akf.prediction(model, x, th1, th2, u, STEP_S)
+        F = np.array(F)
+        Ad, J = F[:4, :4], F[:4, 4:]
+        x_ref, Ad_ref, J_ref = (np.array(a) for a in dual_prediction(model, x, th1, th2, u, STEP_S))
+        # the values are the same operations in the same order as before (pendubot_dynamics.linearize, the Horner
+        # series): the same bits
+        np.testing.assert_array_equal(Ad, Ad_ref)
+        np.testing.assert_array_equal(x_next, x_ref)
+        # J: the same derivative computed another way (d(S w)/d th, not d(Ad x + Bd u)/d th through the matrices):
+        # rounding only. Measured at most 1.7e-14 of a column's largest entry (over 100 draws); 1e-12 allowed
+        scale = np.max(np.abs(J_ref), axis=0)
+        np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-12 * scale.max())
+        assert np.all(np.abs(J - J_ref) <= 1e-12 * scale), (J, J_ref)
+        # and the finite differences: measured at most 3e-11 of a column's largest entry; 1e-9 allowed (central
+        # differences without the extrapolation, error O(e^2) ~ 1e-7, would fail)
+        fd = richardson(model, x, th1, th2, u, STEP_S)
+        assert np.all(np.abs(J - fd) <= 1e-9 * scale), (J, fd)
+        assert np.all(scale > 1e-4)   # both masses move the prediction
+        np.testing.assert_array_equal(F[4:], [[0.0] * 4 + [1.0, 0.0], [0.0] * 5 + [1.0]])
+
+
+def test_the_covariance_prediction_is_f_p_f_transposed_plus_the_noise():
+    # the block form against the full product F P F' + diag(Qn, walk, walk) with numpy, on a random symmetric
+    # positive-definite P and a full Qn; rounding only (measured ~1e-16 of the largest entry; 1e-14 allowed)
+    rng = np.random.default_rng(3)
+    x_next, F = akf.prediction({**MODEL, "b1": 0.01}, [0.1, -0.2, 0.05, 0.3], 1.2, 0.9, 0.4, STEP_S)
+    F = np.array(F)
+    L = rng.normal(0.0, 1.0, (6, 6))
+    P = L @ L.T
+    Q = rng.normal(0.0, 1e-3, (4, 4))
+    Qn = Q @ Q.T
+    walk = 1e-6
+    out = np.array(akf.covariance_prediction(F[:4, :4].tolist(), F[:4, 4:].tolist(), P.tolist(), Qn.tolist(), walk))
+    full = F @ P @ F.T
+    full[:4, :4] += Qn
+    full[4, 4] += walk
+    full[5, 5] += walk
+    np.testing.assert_allclose(out, full, rtol=0, atol=1e-14 * np.max(np.abs(full)))
+    np.testing.assert_array_equal(out, out.T)
 
 
 # --- learning the masses on the linear plant -----------------------------------------------------------------
