@@ -1,17 +1,19 @@
-"""AdaptiveKalmanEstimator FMU: thin FMI adapter over pendubot_adaptive_kalman (Kalman filter at the upright point
-that also estimates the link masses). A drop-in for KalmanEstimator: the same inputs and outputs, Qn, Rn, P0, initial
-estimate, form and sensors (pendubot_estimator_slave), plus the mass estimates m1_est, m2_est; in place of Ad, Bd, M
-and the operating point it has the model's physical parameters and the masses' prior."""
+"""The AdaptiveKalmanEstimator component: the Kalman filter at the upright point that also estimates the link masses
+(pendubot_adaptive_kalman). A drop-in for KalmanEstimator: the same inputs and outputs, Qn, Rn, P0, initial estimate,
+form and sensors (pendubot_estimator_slave), plus the mass estimates m1_est, m2_est; in place of Ad, Bd, M and the
+operating point it has the model's physical parameters and the masses' prior."""
 import math
 
-from .pendubot_estimator_slave import EstimatorSlave as Fmi2Slave  # pythonfmu's loader wants "(Fmi2Slave)"
-from .pendubot_estimator_slave import INPUTS, noise_matrices
+from .component import real
+from .pendubot_estimator_slave import INPUTS, Estimator, estimator_variables, noise_matrices
 from . import pendubot_adaptive_kalman as akf
 from . import pendubot_dynamics as dyn
 from . import pendubot_kalman_defaults as defaults
 
+MASSES = ("m1_est", "m2_est")
 
-class AdaptiveKalmanEstimator(Fmi2Slave):
+
+class AdaptiveKalmanEstimator(Estimator):
     description = ("Kalman filter for the Pendubot linearized at the upright point that also estimates the two link "
                    "masses (two more states, their ratios to m1, m2): it predicts with the upright linearization at "
                    "the estimated masses and uses the time-varying gain. Measures q1, q2 (y1, y2), with sensors 4 "
@@ -19,36 +21,23 @@ class AdaptiveKalmanEstimator(Fmi2Slave):
                    "1: predictor, outputs x(k|k-1). u is the torque applied over the coming step (used in doStep "
                    "only). var_q1 .. var_qd2: diagonal of the error covariance of the reported estimate (P(0|-1) = "
                    "P0); m1_est, m2_est: the mass estimates. Same inputs and outputs as KalmanEstimator, and those.")
-    author = "Pendubot LQG component set"
-    version = "0.1.0"
     MATRICES = noise_matrices(defaults)
     CHECK = "Qn, the model's parameters, the mass prior and u"
+    VARIABLES = estimator_variables(MATRICES, model=(
+        *dyn.model_variables(real, prefix="model: "),
+        real("mass_std", akf.MASS_STD, "parameter", "prior standard deviation of the ratios of the plant's masses to "
+             "m1, m2 (default: that of a ratio uniform within 1 -+ 0.25)", variability="fixed", minimum=0.0),
+        real("mass_walk", akf.MASS_WALK, "parameter", "random-walk variance of the mass ratios per step (how fast the "
+             "filter lets the masses change; >= 0)", minimum=0.0),
+        real("mass_range", akf.MASS_RANGE, "parameter", "the mass ratios are kept within 1 -+ mass_range (0 to 1, "
+             "excluded)", minimum=0.0, maximum=1.0),
+    ), outputs=tuple(
+        real(name, 0.0, "output", f"the {name[:2]} the filter's model uses now: parameter {name[:2]} times the estimated "
+             f"ratio (fitted to the motion: pairs of masses that move the arm alike near the top are told apart "
+             f"slowly)", "kg", depends_on=INPUTS[:-1]) for name in MASSES))
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        for index, name in enumerate(("m1", "m2")):
-            self.real(f"{name}_est", 0.0, "output", f"the {name} the filter's model uses now: parameter {name} times "
-                      f"the estimated ratio (fitted to the motion: pairs of masses that move the arm alike near "
-                      f"the top are told apart slowly)", "kg", getter=self._mass_getter(index),
-                      depends_on=INPUTS[:-1])
-        self.refresh_outputs()
-
-    def declare_model(self):
-        for name, unit, text in dyn.PHYSICAL + dyn.FRICTION:   # min 0: m, l, I must be > 0; g, b1, b2 >= 0
-            self.real(name, dyn.PAPER_PARAMETERS.get(name, 0.0), "parameter", f"model: {text}", unit, minimum=0.0)
-        self.real("mass_std", akf.MASS_STD, "parameter", "prior standard deviation of the ratios of the "
-                  "plant's masses to m1, m2 (default: that of a ratio uniform within 1 -+ 0.25)", variability="fixed",
-                  minimum=0.0)
-        self.real("mass_walk", akf.MASS_WALK, "parameter", "random-walk variance of the mass ratios per step (how fast the "
-                  "filter lets the masses change; >= 0)", minimum=0.0)
-        self.real("mass_range", akf.MASS_RANGE, "parameter", "the mass ratios are kept within 1 -+ mass_range (0 to 1, "
-                  "excluded)", minimum=0.0, maximum=1.0)
-
-    def _mass_getter(self, index):
-        return lambda: float(getattr(self, f"m{index + 1}")) * self._estimate()[4 + index]
-
-    def _model(self):
-        return {name: float(getattr(self, name)) for name in dyn.MODEL_PARAMETERS}
+    def model(self):
+        return {name: getattr(self.v, name) for name in dyn.MODEL_PARAMETERS}
 
     def offsets(self):
         return math.pi / 2, 0.0
@@ -56,9 +45,16 @@ class AdaptiveKalmanEstimator(Fmi2Slave):
     def x0(self):
         return super().x0() + [1.0, 1.0]   # the masses start at the model's
 
+    def output(self, name):
+        if name in MASSES:
+            index = MASSES.index(name)
+            return getattr(self.v, name[:2]) * self.estimate()[4 + index]
+        return super().output(name)
+
     def model_problems(self):
-        problems = dyn.parameter_problems(self._model())
-        std, walk, bound = float(self.mass_std), float(self.mass_walk), float(self.mass_range)
+        v = self.v
+        problems = dyn.parameter_problems({n: float(value) for n, value in self.model().items()})
+        std, walk, bound = float(v.mass_std), float(v.mass_walk), float(v.mass_range)
         if not (math.isfinite(std) and std > 0.0):
             problems.append(f"parameter mass_std = {std} must be a positive number (0.144 for masses within "
                             f"-+25 percent)")
@@ -69,14 +65,11 @@ class AdaptiveKalmanEstimator(Fmi2Slave):
         return problems
 
     def new_filter(self):
-        return akf.AdaptiveKalmanFilter(self._model(), self.matrix("Qn"), self.measured_rn(), self.x0(),
-                                        self.matrix("P0"), float(self.mass_std), float(self.mass_walk),
-                                        float(self.mass_range))
+        v = self.v
+        return akf.AdaptiveKalmanFilter(self.model(), self.matrix("Qn"), self.measured_rn(), self.x0(),
+                                        self.matrix("P0"), v.mass_std, v.mass_walk, v.mass_range, self.num)
 
-    def apply_parameters(self):
-        self._filter.set_model(self._model(), self.matrix("Qn"), self.measured_rn(), float(self.mass_walk),
-                               float(self.mass_range))
-        self._cache = self._variance_cache = (None, None)
-
-    def step_filter(self, f, y, u, h):
-        f.step(y, u, h)
+    def retune(self):
+        self.filter.set_model(self.model(), self.matrix("Qn"), self.measured_rn(), self.v.mass_walk,
+                              self.v.mass_range)
+        self.changed()

@@ -1,8 +1,8 @@
-"""ExtendedKalmanEstimator FMU: thin FMI adapter over pendubot_ekf (extended Kalman filter on the nonlinear Pendubot
-model). A drop-in for KalmanEstimator: the same inputs and outputs, Qn, Rn, P0, initial estimate, form and sensors
+"""The ExtendedKalmanEstimator component: the extended Kalman filter on the nonlinear Pendubot model (pendubot_ekf).
+A drop-in for KalmanEstimator: the same inputs and outputs, Qn, Rn, P0, initial estimate, form and sensors
 (pendubot_estimator_slave); in place of Ad, Bd, M and the operating point it has the model's physical parameters."""
-from .pendubot_estimator_slave import EstimatorSlave as Fmi2Slave  # pythonfmu's loader wants "(Fmi2Slave)"
-from .pendubot_estimator_slave import noise_matrices
+from .component import integer, real
+from .pendubot_estimator_slave import Estimator, estimator_variables, noise_matrices
 from . import pendubot_dynamics as dyn
 from . import pendubot_ekf as ekf
 from . import pendubot_kalman_defaults as defaults
@@ -10,7 +10,7 @@ from . import pendubot_kalman_defaults as defaults
 MAX_SUBSTEPS = 1000  # a bound, so that a huge value cannot make one doStep run for hours
 
 
-class ExtendedKalmanEstimator(Fmi2Slave):
+class ExtendedKalmanEstimator(Estimator):
     description = ("Extended Kalman filter for the Pendubot: predicts with the nonlinear model (paper Table 2 "
                    "parameters by default, RK4 substeps) and linearizes it at every estimate (analytic Jacobian); "
                    "measures q1, q2 (y1, y2), with sensors 4 also qd1, qd2 (y3, y4). Absolute angles throughout. "
@@ -18,33 +18,24 @@ class ExtendedKalmanEstimator(Fmi2Slave):
                    "torque applied over the coming step (used in doStep only). var_q1, var_qd1, var_q2, var_qd2: "
                    "diagonal of the filter's error covariance of the reported estimate (P(0|-1) = P0); they "
                    "depend on no input. Same inputs and outputs as KalmanEstimator.")
-    author = "Pendubot LQG component set"
-    version = "0.1.0"
     MATRICES = noise_matrices(defaults)
     CHECK = "Qn, the model's parameters and u"
-
-    def declare_model(self):
-        for name, unit, text in dyn.PHYSICAL + dyn.FRICTION:   # min 0: m, l, I must be > 0; g, b1, b2 >= 0
-            self.real(name, dyn.PAPER_PARAMETERS.get(name, 0.0), "parameter", f"model: {text}", unit, minimum=0.0)
-        self.integer("substeps", 2, "parameter", f"RK4 substeps of the prediction per communication step (1 to "
-                     f"{MAX_SUBSTEPS})", variability="fixed", minimum=1, maximum=MAX_SUBSTEPS)
-
-    def _params(self):
-        return dyn.parameters_of(self)
+    VARIABLES = estimator_variables(MATRICES, model=(
+        *dyn.model_variables(real, prefix="model: "),
+        integer("substeps", 2, "parameter", f"RK4 substeps of the prediction per communication step (1 to "
+                f"{MAX_SUBSTEPS})", variability="fixed", minimum=1, maximum=MAX_SUBSTEPS),
+    ))
 
     def model_problems(self):
-        problems = dyn.parameter_problems({n: float(getattr(self, n)) for n in dyn.MODEL_PARAMETERS})
-        if not 1 <= int(self.substeps) <= MAX_SUBSTEPS:
-            problems.append(f"parameter substeps = {self.substeps}; use 1 to {MAX_SUBSTEPS}")
+        problems = dyn.parameter_problems({n: float(getattr(self.v, n)) for n in dyn.MODEL_PARAMETERS})
+        if not 1 <= int(self.v.substeps) <= MAX_SUBSTEPS:
+            problems.append(f"parameter substeps = {self.v.substeps}; use 1 to {MAX_SUBSTEPS}")
         return problems
 
     def new_filter(self):
-        return ekf.ExtendedKalmanFilter(self._params(), self.matrix("Qn"), self.measured_rn(), self.x0(),
-                                        self.matrix("P0"), int(self.substeps))
+        return ekf.ExtendedKalmanFilter(dyn.parameters_of(self.v, self.num), self.matrix("Qn"), self.measured_rn(),
+                                        self.x0(), self.matrix("P0"), self.integer("substeps"), self.trig)
 
-    def apply_parameters(self):
-        self._filter.set_model(self._params(), self.matrix("Qn"), self.measured_rn())
-        self._cache = self._variance_cache = (None, None)
-
-    def step_filter(self, f, y, u, h):
-        f.step(y, u, h)
+    def retune(self):
+        self.filter.set_model(dyn.parameters_of(self.v, self.num), self.matrix("Qn"), self.measured_rn())
+        self.changed()

@@ -33,17 +33,24 @@ def cost_to_go(s, P):
     return dot(x, [dot(row, x) for row in P])
 
 
-def released(s, release_angle):
-    """True when an angle is beyond release_angle from upright (or NaN: nothing balances a NaN state)."""
+def released(s, release_angle, num=None):
+    """True when an angle is beyond release_angle from upright (or NaN: nothing balances a NaN state); num=numpy for
+    arrays of runs."""
     dq1, _, dq2, _ = deviation(*s, wrap=True)   # in the paper's order [q1 - pi/2, qd1, q2, qd2]
-    return not (abs(dq1) <= release_angle and abs(dq2) <= release_angle)
+    if num is None:
+        return not (abs(dq1) <= release_angle and abs(dq2) <= release_angle)
+    return ~((abs(dq1) <= release_angle) & (abs(dq2) <= release_angle))
 
 
-def next_mode(mode, s, P, catch_level, release_angle):
-    """The mode for the state s, coming from `mode` (every comparison with NaN is false: no catch)."""
-    if mode == SWING_UP:
-        return BALANCE if cost_to_go(s, P) <= catch_level else SWING_UP
-    return SWING_UP if released(s, release_angle) else BALANCE
+def next_mode(mode, s, P, catch_level, release_angle, num=None):
+    """The mode for the state s, coming from `mode` (every comparison with NaN is false: no catch); num=numpy for
+    arrays of runs (each run's mode from its own)."""
+    if num is None:
+        if mode == SWING_UP:
+            return BALANCE if cost_to_go(s, P) <= catch_level else SWING_UP
+        return SWING_UP if released(s, release_angle) else BALANCE
+    caught = num.where(cost_to_go(s, P) <= catch_level, BALANCE, SWING_UP)
+    return num.where(mode == SWING_UP, caught, num.where(released(s, release_angle, num), SWING_UP, BALANCE))
 
 
 def region_problems(P, catch_level, release_angle):

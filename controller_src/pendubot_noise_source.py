@@ -1,59 +1,66 @@
-"""NoiseSource FMU: thin FMI adapter over pendubot_noise. y_i = u_i + v_i, v_i ~ N(0, variance_i), held per step."""
-from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from .runtime import is_number, nonfinite_inputs, number_list
+"""The NoiseSource component: y_i = u_i + v_i, v_i ~ N(0, variance_i), one new sample per step (pendubot_noise)."""
+from .component import Component, integer, is_number, number_list, real
 from . import pendubot_noise as noise
 
 CHANNELS = 4
+INPUTS = tuple(f"u{i}" for i in range(1, CHANNELS + 1))
+VARIANCES = tuple(f"variance{i}" for i in range(1, CHANNELS + 1))
 
 
-class NoiseSource(Fmi2Slave):
+class NoiseSource(Component):
     description = ("Additive Gaussian noise on four channels: y_i = u_i + v_i with v_i ~ N(0, variance_i); one new "
                    "independent sample per communication step, held over it; seeded, reproducible.")
-    author = "Pendubot LQG component set"
-    version = "0.1.0"
+    VARIABLES = (
+        *(real(name, 0.0, "input", f"signal of channel {i}") for i, name in enumerate(INPUTS, start=1)),
+        *(real(f"y{i}", 0.0, "output", f"u{i} plus the noise sample held over the current step", depends_on=(f"u{i}",))
+          for i in range(1, CHANNELS + 1)),
+        *(real(name, 0.0, "parameter", f"variance of the noise on channel {i} (signal unit squared)", minimum=0.0)
+          for i, name in enumerate(VARIANCES, start=1)),
+        integer("seed", 1, "parameter", "seed of the random generator; the same seed gives the same samples",
+                variability="fixed"),
+    )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        for i in range(1, CHANNELS + 1):
-            self.real(f"u{i}", 0.0, "input", f"signal of channel {i}")
-        for i in range(1, CHANNELS + 1):
-            self.real(f"y{i}", 0.0, "output", f"u{i} plus the noise sample held over the current step",
-                      getter=self._output_getter(i - 1), depends_on=(f"u{i}",))
-        for i in range(1, CHANNELS + 1):
-            self.real(f"variance{i}", 0.0, "parameter", f"variance of the noise on channel {i} (signal unit squared)",
-                      minimum=0.0)
-        self.integer("seed", 1, "parameter", "seed of the random generator; the same seed gives the same samples",
-                     variability="fixed")
-        self._noise = noise.GaussianNoise(1, CHANNELS)
-        self.refresh_outputs()
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.generator = None
+        self.current = (0.0,) * CHANNELS
 
-    def _variances(self):
-        return [float(getattr(self, f"variance{i}")) for i in range(1, CHANNELS + 1)]
+    def new_generator(self, seed):
+        """The source of standard normals for `seed` (the batch engine gives one that holds every run's draws)."""
+        return noise.GaussianNoise(int(seed), CHANNELS)
 
-    def _output_getter(self, index):
-        return lambda: getattr(self, f"u{index + 1}") + self._noise.current[index]
+    def draw(self):
+        """The next sample, held over the coming step (a tunable variance change applies from the next one on)."""
+        sqrt = self.trig.sqrt
+        z = self.generator.standard_normals(CHANNELS)
+        self.current = tuple(zi * sqrt(v) for zi, v in zip(z, self.floats(VARIANCES)))
 
-    def parameter_problems(self):
-        return noise.variance_problems(self._variances())
+    def output(self, name):
+        i = int(name[1:]) - 1
+        return getattr(self.v, INPUTS[i]) + self.current[i]
 
-    def initialize_state(self):
-        self._noise = noise.GaussianNoise(int(self.seed), CHANNELS)
-        self._noise.draw(self._variances())  # the sample held over [t0, t0 + h]
+    def problems(self):
+        return noise.variance_problems(self.floats(VARIANCES))
 
-    def input_problems(self):
-        return nonfinite_inputs(self, [f"u{i}" for i in range(1, CHANNELS + 1)])
+    def start(self):
+        self.generator = self.new_generator(self.v.seed)
+        self.draw()   # the sample held over [t0, t0 + h]
 
     def advance(self, t, h):
-        self._noise.draw(self._variances())  # a tunable variance change applies from the next sample on
+        self.draw()
+        return ()
 
-    def internal_state(self):
-        return self._noise.get_state()
+    def save(self):
+        generator = self.generator or noise.GaussianNoise(1, CHANNELS)   # before initialization: not used
+        return {"rng": generator.get_state()["rng"], "current": list(self.current)}
 
-    def restore_internal_state(self, state):
+    def load(self, state):
         # random.setstate checks the generator words but not gauss_next; check the shape before touching anything
         if not (isinstance(state, dict) and sorted(state) == ["current", "rng"] and isinstance(state["rng"], list)
                 and len(state["rng"]) == 3 and isinstance(state["rng"][1], list)
                 and (state["rng"][2] is None or is_number(state["rng"][2]))):
             raise ValueError(f"the noise generator state {state!r:.60} is malformed")
-        number_list(state["current"], CHANNELS, "the held noise sample")
-        self._noise.set_state(state)
+        current = number_list(state["current"], CHANNELS, "the held noise sample")
+        generator = noise.GaussianNoise(1, CHANNELS)
+        generator.set_state(state)
+        self.generator, self.current = generator, tuple(current)

@@ -1,14 +1,13 @@
-"""SwingUpController FMU: thin FMI adapter over pendubot_swing_up (partial feedback linearization of link 1 with an
-energy outer loop that swings link 2 up)."""
+"""The SwingUpController component: partial feedback linearization of link 1 with an energy outer loop that swings
+link 2 up (pendubot_swing_up)."""
 import math
 
-from .runtime import GuardedSlave as Fmi2Slave  # pythonfmu's loader wants the literal "(Fmi2Slave)"
-from .runtime import nonfinite_inputs
+from .component import Component, real
 from . import pendubot_dynamics as dyn
 from . import pendubot_swing_up as su
 from .pendubot_lqr import STATE_INPUTS
 
-INPUTS = STATE_INPUTS
+INPUTS = tuple(name for name, _, _ in STATE_INPUTS)
 GAINS = tuple(zip(su.GAIN_NAMES, su.DEFAULT_GAINS, (None, None, None, "1/s", "rad/s2"), (
     "weight of link 1's angle from upright in the Lyapunov function",
     "weight of link 2's energy error in the Lyapunov function",
@@ -17,60 +16,56 @@ GAINS = tuple(zip(su.GAIN_NAMES, su.DEFAULT_GAINS, (None, None, None, "1/s", "ra
     "link 1's acceleration command is clipped to [-v_max, v_max]")))
 
 
-class SwingUpController(Fmi2Slave):
+class SwingUpController(Component):
     description = ("Swing-up of the Pendubot from hanging down: partial feedback linearization of link 1 (Spong) "
                    "with an energy Lyapunov outer loop that gives link 2 the energy of its upright rest while link "
                    "1 settles upright (model: paper Table 2 parameters by default). tau is clipped to tau_max; "
                    "direct feedthrough. Hand over to a balancing controller near the top (Supervisor).")
-    author = "Pendubot LQG component set"
-    version = "0.1.0"
+    VARIABLES = (
+        *(real(name, -math.pi / 2 if name == "q1" else 0.0, "input", text, unit) for name, unit, text in STATE_INPUTS),
+        real("tau", 0.0, "output", "joint-1 torque command", "N.m", depends_on=INPUTS),
+        real("energy_error", 0.0, "output", "E2_top - E2: the energy link 2 lacks for its upright rest (if link 1 "
+             "stopped)", "J", depends_on=INPUTS),
+        *(real(name, start, "parameter", text, unit, minimum=0.0) for name, start, unit, text in GAINS),
+        real("tau_max", su.TAU_MAX, "parameter", "tau is clipped to [-tau_max, tau_max] (default: 1.76 times the "
+             "torque that holds both links horizontal)", "N.m", minimum=0.0),
+        *dyn.model_variables(real, prefix="model: "),
+    )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        for name, unit, text in INPUTS:
-            self.real(name, -math.pi / 2 if name == "q1" else 0.0, "input", text, unit)
-        inputs = [n for n, _, _ in INPUTS]
-        self.real("tau", 0.0, "output", "joint-1 torque command", "N.m", getter=self._torque, depends_on=inputs)
-        self.real("energy_error", 0.0, "output", "E2_top - E2: the energy link 2 lacks for its upright rest (if link "
-                  "1 stopped)", "J", getter=self._energy_error, depends_on=inputs)
-        for name, start, unit, text in GAINS:
-            self.real(name, start, "parameter", text, unit, minimum=0.0)
-        self.real("tau_max", su.TAU_MAX, "parameter", "tau is clipped to [-tau_max, tau_max] (default: 1.76 times the "
-                  "torque that holds both links horizontal)", "N.m", minimum=0.0)
-        for name, unit, text in dyn.PHYSICAL + dyn.FRICTION:   # min 0: m, l, I must be > 0; g, b1, b2 >= 0
-            self.real(name, dyn.PAPER_PARAMETERS.get(name, 0.0), "parameter", f"model: {text}", unit, minimum=0.0)
-        self.refresh_outputs()
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._p = None
 
-    def _state(self):
-        return (self.q1, self.q2, self.qd1, self.qd2)
+    def changed(self):
+        self._p = None
 
-    def _gains(self):
-        return tuple(float(getattr(self, name)) for name, _, _, _ in GAINS)
+    @property
+    def p(self):
+        if self._p is None:
+            self._p = dyn.parameters_of(self.v, self.num)
+        return self._p
 
-    def _torque(self):
+    def state(self):
+        v = self.v
+        return (v.q1, v.q2, v.qd1, v.qd2)
+
+    def gains(self):
+        return tuple(self.floats(su.GAIN_NAMES))
+
+    def output(self, name):
         try:
-            return su.swing_up_torque(dyn.parameters_of(self), self._state(), self._gains(), float(self.tau_max))
-        except ArithmeticError:   # a model parameter_problems refuses (e.g. no inertia of link 2): no torque
+            if name == "tau":
+                return su.swing_up_torque(self.p, self.state(), self.gains(), self.v.tau_max, self.num)
+            return su.upright_link2_energy(self.p) - su.link2_energy(self.p, self.state(), self.trig)[0]
+        except ArithmeticError:   # a model problems() refuses (e.g. no inertia of link 2): no torque
             return math.nan
 
-    def _energy_error(self):
-        p = dyn.parameters_of(self)
-        try:
-            return su.upright_link2_energy(p) - su.link2_energy(p, self._state())[0]
-        except ArithmeticError:
-            return math.nan
-
-    def parameter_problems(self):
-        problems = dyn.parameter_problems({n: float(getattr(self, n)) for n in dyn.MODEL_PARAMETERS})
-        for (name, _, _, _), value in zip(GAINS, self._gains()):
+    def problems(self):
+        problems = dyn.parameter_problems({n: float(getattr(self.v, n)) for n in dyn.MODEL_PARAMETERS})
+        for name, value in zip(su.GAIN_NAMES, self.gains()):
             if not (math.isfinite(value) and value >= 0.0):
                 problems.append(f"parameter {name} = {value} must be a finite number >= 0")
-        if not (math.isfinite(self.tau_max) and self.tau_max > 0.0):
-            problems.append(f"parameter tau_max = {self.tau_max} must be a positive number")
+        tau_max = self.v.tau_max
+        if not (math.isfinite(tau_max) and tau_max > 0.0):
+            problems.append(f"parameter tau_max = {tau_max} must be a positive number")
         return problems
-
-    def input_problems(self):
-        return nonfinite_inputs(self, [n for n, _, _ in INPUTS])
-
-    def advance(self, t, h):
-        pass  # a static law: the output follows the inputs

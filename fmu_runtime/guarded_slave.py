@@ -14,8 +14,8 @@ What is refused here, logged and left unchanged: a value reference that is unkno
 parameter set after exitInitializationMode, setupExperiment after enterInitializationMode, a call in the wrong
 phase, an FMU state that is not one this FMU saved (checked before anything is changed and refused as a whole).
 Invalid parameters or inputs are reported at exitInitializationMode and on every doStep until corrected.
-Subclasses declare variables with `real`/`integer` (description, unit, dependencies) and implement
-`parameter_problems`, `initialize_state`, `input_problems`, `advance`, `internal_state`/`restore_internal_state`.
+ComponentSlave is the one adapter of every FMU here: it declares the variables of a Component (component.py) and
+runs its behaviour on its own attributes, the values pythonfmu sets.
 """
 import json
 import math
@@ -25,6 +25,8 @@ from pythonfmu import Fmi2Slave as _PythonFmuSlave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Integer, Real
 from pythonfmu.default_experiment import DefaultExperiment
+
+from .component import is_number, nonfinite_values, number_list  # noqa: F401 (also for the components)
 
 DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=4.0, step_size=0.01)
 TIME_TOLERANCE = 1e-9  # relative, for matching the communication point
@@ -42,24 +44,6 @@ def _clean(message):
 def _short(exc, limit=200):
     text = repr(exc)
     return text if len(text) <= limit else text[:limit] + "..."
-
-
-def is_number(value):
-    """A JSON/Python number that converts to a float (bool is not a number here)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return False
-    try:
-        float(value)
-    except OverflowError:
-        return False
-    return True
-
-
-def number_list(value, length, what):
-    """`value` as a list of `length` floats, or ValueError saying what is wrong (for restoring internal state)."""
-    if not (isinstance(value, list) and len(value) == length and all(is_number(v) for v in value)):
-        raise ValueError(f"{what} must be a list of {length} numbers, not {value!r:.80}")
-    return [float(v) for v in value]
 
 
 class GuardedSlave(_PythonFmuSlave):
@@ -93,7 +77,8 @@ class GuardedSlave(_PythonFmuSlave):
         if minimum is not None or maximum is not None:
             self.bounds[name] = (minimum, maximum)
 
-    def _declare(self, kind, name, value, causality, description, unit, variability, getter, depends_on):
+    def _declare(self, kind, name, value, causality, description, unit, variability, getter, depends_on,
+                 setter=None):
         setattr(self, name, value)  # the start value pythonfmu writes comes from the attribute at build time
         causality = getattr(Fmi2Causality, causality)
         if causality == Fmi2Causality.output:
@@ -107,7 +92,7 @@ class GuardedSlave(_PythonFmuSlave):
                        variability=getattr(Fmi2Variability, variability or "tunable"),
                        setter=lambda v: self._set_parameter(name, v))
         else:
-            var = kind(name, causality=causality, description=description,
+            var = kind(name, causality=causality, description=description, setter=setter,
                        variability=Fmi2Variability.continuous if kind is Real else Fmi2Variability.discrete)
         if unit:
             self.units[name] = unit
@@ -397,6 +382,83 @@ class GuardedSlave(_PythonFmuSlave):
         """Take the internal part of a saved state; raise ValueError if it is malformed (nothing is then kept)."""
         if state is not None:
             raise ValueError(f"internal state {state!r:.40}, but this model keeps none")
+
+
+class ComponentSlave(GuardedSlave):
+    """The pythonfmu adapter of a Component (slave_class makes one per component): the model description's
+    variables, texts, units, ranges and dependencies, the checks, the step and the outputs all come from it."""
+    component = None
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.logic = self.component(self, None, clock=lambda: self._next_time)
+        self._inputs = self.component.names("input")
+        for var in self.component.VARIABLES:
+            getter = setter = None
+            if var.causality == "output":
+                getter = self._output_getter(var.name)
+            elif var.causality == "input":
+                setter = self._input_setter(var.name)
+            self._declare(Real if var.kind == "Real" else Integer, var.name, var.start, var.causality, var.text,
+                          var.unit, var.variability, getter, var.depends_on, setter)
+            self._bound(var.name, var.minimum, var.maximum)
+        self.refresh_outputs()
+
+    def _output_getter(self, name):
+        return lambda: self.logic.output(name)
+
+    def _input_setter(self, name):
+        def set_input(value):
+            setattr(self, name, value)
+            self.logic.changed()
+        return set_input
+
+    def _set_parameter(self, name, value):
+        super()._set_parameter(name, value)
+        self.logic.changed()
+
+    def parameter_problems(self):
+        return self.logic.problems()
+
+    def initialize_state(self):
+        self.logic.begin()
+
+    def apply_parameters(self):
+        self.logic.retune()
+
+    def input_problems(self):
+        return nonfinite_inputs(self, self._inputs)
+
+    def advance(self, t, h):
+        before = self.logic.snapshot()
+        try:
+            checked = self.logic.advance(t, h)
+        except (ArithmeticError, ValueError):   # e.g. cos(inf) in an RK4 stage that already overflowed
+            checked = (math.nan,)
+        if nonfinite_values(checked):
+            self.logic.restore(before)   # the step is refused: the state stays the last good one
+            raise ArithmeticError(self.logic.NONFINITE)
+
+    def internal_state(self):
+        return self.logic.save()
+
+    def restore_internal_state(self, state):
+        self.logic.load(state)
+        self.logic.started = self._state_ready
+        self.logic.changed()
+
+
+_SLAVES = {}   # component class -> its model class
+
+
+def slave_class(component):
+    """The pythonfmu model class of a Component, named as it is (the model identifier); made once per component, as
+    pythonfmu runs the FMU's entry module again on every instantiation."""
+    if component not in _SLAVES:
+        _SLAVES[component] = type(component.__name__, (ComponentSlave,), {
+            "component": component, "description": component.description, "author": component.author,
+            "version": component.version, "__module__": component.__module__})
+    return _SLAVES[component]
 
 
 def _drop_repeated_path(folder):

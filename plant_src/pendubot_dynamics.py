@@ -51,9 +51,31 @@ class PendubotParameters:
         return cls(**values)
 
 
-def parameters_of(holder):
-    """PendubotParameters from an object with attributes m1 .. g, b1, b2 (an FMU adapter's parameters)."""
-    return PendubotParameters(*(float(getattr(holder, name)) for name in MODEL_PARAMETERS))
+LUMPED = ("beta1", "beta2", "beta3", "beta4", "beta5", "g", "b1", "b2")   # what the equations of motion use
+
+
+def parameters_of(holder, num=None):
+    """PendubotParameters from an object with attributes m1 .. g, b1, b2 (a component's parameter values). With
+    num=numpy a value may be an array of runs: the lumped constants are then computed on each run's floats, as the
+    FMU computes them, and put side by side (one float where all runs agree)."""
+    values = [getattr(holder, name) for name in MODEL_PARAMETERS]
+    arrays = [v for v in values if num is not None and isinstance(v, num.ndarray)]
+    if not arrays:
+        return PendubotParameters(*(float(v) for v in values))
+    runs = [PendubotParameters(*(float(v[r]) if isinstance(v, num.ndarray) else float(v) for v in values))
+            for r in range(len(arrays[0]))]
+    lumped = PendubotParameters(*(float(v[0]) if isinstance(v, num.ndarray) else float(v) for v in values))
+    for name in LUMPED:
+        column = [getattr(p, name) for p in runs]
+        setattr(lumped, name, column[0] if all(c == column[0] for c in column) else num.array(column))
+    return lumped
+
+
+def model_variables(real, prefix=""):
+    """The model's parameters as a component's variables, made by `real` (fmu_runtime.component): the paper's
+    values as starts, min 0 (m, l, I must be > 0; g, b1, b2 >= 0)."""
+    return tuple(real(name, PAPER_PARAMETERS.get(name, 0.0), "parameter", prefix + text, unit, minimum=0.0)
+                 for name, unit, text in PHYSICAL + FRICTION)
 
 
 def parameter_problems(values):

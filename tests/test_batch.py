@@ -22,6 +22,7 @@ from pendubot.sweep.chunks import first_difference, make_chunks
 from tools.compare_results import differences, rows as result_rows
 
 SCENARIOS = ROOT / "scenarios"
+HALF_PI = 1.5707963267948966
 
 
 def scenarios(name, settings, stop_s=1.0):
@@ -56,6 +57,16 @@ def run_batch(runs):
     # the mass-adaptive filter, with per-run plant masses (its mass estimates, and so its model, differ between runs)
     ("lqg_tuned.toml", [{"noise.seed": s, "plant.m1": m1, "plant.m2": m2}
                         for s, m1, m2 in [(1, 0.1, 0.08), (2, 0.125, 0.06), (3, 0.08, 0.1), (4, 0.11, 0.07)]]),
+    # swing-up from hanging down: per-run start angles and torque limits (the same limit on plant, swing-up, LQR)
+    ("swing_up_lqr.toml", [{"plant.q1_0": -HALF_PI + d, **{f"{c}.tau_max": t for c in ("plant", "swing_up", "lqr")}}
+                           for d, t in [(0.0, 1.0), (0.1, 0.7), (-0.3, 1.5)]]),
+    # the supervisor's modes per run: caught at once, swinging up, caught and then released (the LQR's 1 N.m
+    # cannot hold link 1 at 1 rad), and starting in the balancing mode (mode_0 per run)
+    ("swing_up_lqr.toml", [{"plant.q1_0": 1.52, "supervisor.catch_level": 5.0}, {"plant.q1_0": 1.52},
+                           {"plant.q1_0": 1.0, "supervisor.catch_level": 1000.0},
+                           {"plant.q1_0": 0.5, "supervisor.mode_0": 1}]),
+    # through the noise and the extended Kalman filter
+    ("swing_up_lqg.toml", [{"noise.seed": s, "plant.q1_0": -HALF_PI + d} for s, d in [(1, 0.0), (2, 0.1), (3, -0.1)]]),
 ])
 def test_every_signal_of_every_run_is_the_fmus_to_the_bit(name, settings):
     runs = scenarios(name, settings)
@@ -195,8 +206,9 @@ def test_a_difference_in_the_verification_sample_fails_the_sweep_loudly(tmp_path
     from pendubot.batch import components
     path = tmp_path / "small.toml"
     path.write_text(SMALL.replace("@S", str(SCENARIOS)).replace("runs = 6", "runs = 1"))
-    original = components.BatchLqr.output
-    monkeypatch.setattr(components.BatchLqr, "output", lambda self, name: original(self, name) * (1 + 1e-15))
+    original = components.BatchComponent.get   # the LQR's torque one part in 1e15 off, on the batch engine only
+    monkeypatch.setattr(components.BatchComponent, "get",
+                        lambda self, name: original(self, name) * (1 + 1e-15) if name == "tau" else original(self, name))
     with pytest.raises(sw.SweepError, match=r"differ from the FMUs' in \d+ of the \d+ runs of the verification"):
         sw.run_sweep(path, out_dir=tmp_path / "out", workers=0, progress=False, plots=False, log=lambda m: None)
     assert (tmp_path / "out" / "results.parquet").is_file()   # the results are kept, and say it per run

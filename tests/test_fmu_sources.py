@@ -12,8 +12,9 @@ from pendubot.build.fmus import FMU_SOURCES
 
 @pytest.mark.parametrize("source", FMU_SOURCES, ids=lambda s: s.model)
 def test_adapter_imports_as_it_is_and_declares_the_fmus_variables(source, tmp_path):
-    module = importlib.import_module(source.adapter_module)
-    slave = getattr(module, source.model)(instance_name="checkout", resources=str(tmp_path))
+    component = getattr(importlib.import_module(source.component_module), source.model)
+    runtime = importlib.import_module(source.component_module.rpartition(".")[0] + ".runtime")
+    slave = runtime.slave_class(component)(instance_name="checkout", resources=str(tmp_path))
     declared = [v.name for v in slave.vars.values()]
     built = [v.name for v in read_model_description(str(FMU_DIR / f"{source.model}.fmu")).modelVariables]
     assert declared == built

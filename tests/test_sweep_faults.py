@@ -196,12 +196,15 @@ def test_messages_name_the_keyword_arguments_from_python_and_the_flags_from_the_
     assert "--" not in str(raised.value)
     assert sw.main([str(small), "--workers", "0", "--out", str(out)]) == 2
     assert "pass --resume to continue it, or give another --out" in capsys.readouterr().err
-    swing = tmp_path / "swing.toml"
-    swing.write_text(f'base = "{ROOT / "scenarios" / "swing_up_lqr.toml"}"\n')
-    with pytest.raises(sw.SweepError, match=r'engine="batch" cannot run base swing_up_lqr: .*; use engine="auto" '
+    base = tmp_path / "lqr_jacobi.toml"   # the batch engine runs the sampled-data mode only
+    base.write_text((ROOT / "scenarios" / "lqr_nominal.toml").read_text().replace('"../fmus/', f'"{ROOT}/fmus/')
+                    .replace('mode = "sampled-data"', 'mode = "jacobi"'))
+    jacobi = tmp_path / "jacobi.toml"
+    jacobi.write_text(f'base = "{base}"\n')
+    with pytest.raises(sw.SweepError, match=r'engine="batch" cannot run base lqr_jacobi: .*; use engine="auto" '
                                             r'or engine="fmu"$'):
-        run(swing, tmp_path / "swing", engine="batch")
-    assert sw.main([str(swing), "--workers", "0", "--out", str(tmp_path / "swing"), "--engine", "batch"]) == 2
+        run(jacobi, tmp_path / "jacobi", engine="batch")
+    assert sw.main([str(jacobi), "--workers", "0", "--out", str(tmp_path / "jacobi"), "--engine", "batch"]) == 2
     assert "; use --engine auto or --engine fmu\n" in capsys.readouterr().err
 
 

@@ -1,17 +1,20 @@
-"""BatchMaster: many runs of one scenario in lockstep, with the master's sampled-data semantics.
+"""BatchMaster: many runs of one scenario in lockstep, with the master's sampled-data semantics (its algorithm is
+pendubot.cosim.algorithms.SampledData, the only one it takes).
 
 It is pendubot.cosim.master.Master (the same static checks, evaluation order, exchange plan and exchange code, the
-same TimedEvents), with each FMU replaced by its batch component (pendubot.batch.components), which holds one value
-per run. The runs differ in their components' values (a sweep's settings, seeds, Monte Carlo draws); structure,
-design and stop time are shared. A run the FMUs would refuse (a value outside its range, parameters the adapter
+same TimedEvents), with each FMU replaced by the component class it runs (pendubot.batch.components), on values
+that are arrays of runs. The runs differ in their components' values (a sweep's settings, seeds, Monte Carlo
+draws); structure, design and stop time are shared. A run the FMUs would refuse (a value outside its range, parameters the component
 rejects, a step that fails) is marked failed and the others go on; the caller runs those on the FMUs.
 """
 import numpy as np
 
-from pendubot.batch.components import COMPONENTS, uniform
+from pendubot.batch.components import BatchComponent, uniform
+from pendubot.cosim.algorithms import SampledData
 from pendubot.cosim.events import TimedEvents
 from pendubot.cosim.master import Master
 from pendubot.cosim.values import implausible, value_problem
+from pendubot.errors import UsageError
 from pendubot.fmi import values as fmi_values
 
 
@@ -19,10 +22,11 @@ class BatchMaster(Master):
     def __init__(self, scenarios):
         """scenarios: one per run, all of the first one's structure (checked by Master on the first)."""
         super().__init__(scenarios[0], warn=lambda message: None)
+        if not isinstance(self.algorithm, SampledData):   # as pendubot.batch.support.unsupported says
+            raise UsageError(f"mode {self.scenario.mode!r}: the batch engine runs the sampled-data mode only")
         self.scenarios, self.runs = scenarios, len(scenarios)
         draws = self.scenario.steps + 1   # the noise draws at initialization and after every step
-        self.components = {name: COMPONENTS[inst.description.modelName](inst, self.runs, draws)
-                           for name, inst in self.instances.items()}
+        self.components = {name: BatchComponent(inst, self.runs, draws) for name, inst in self.instances.items()}
         self.failed = np.zeros(self.runs, dtype=bool)
         self.run_warnings = [list(self.warnings)] * self.runs
         self._set_columns()
@@ -40,9 +44,9 @@ class BatchMaster(Master):
             for key in keys:
                 var = inst.variables[key]
                 cast = fmi_values.cast(var)
-                column = [cast(s.components[name].values.get(key, comp.v[key])) for s in self.scenarios]
-                comp.v[key] = uniform(column)
-                varying = varying or isinstance(comp.v[key], np.ndarray)
+                column = [cast(s.components[name].values.get(key, getattr(comp.values, key))) for s in self.scenarios]
+                setattr(comp.values, key, uniform(column))
+                varying = varying or isinstance(getattr(comp.values, key), np.ndarray)
         if not varying:
             return
         for r, s in enumerate(self.scenarios):
@@ -70,14 +74,17 @@ class BatchMaster(Master):
         """All runs over the whole experiment; self.failed marks those an FMU would have stopped."""
         sc = self.scenario
         with np.errstate(all="ignore"):   # a failed run's values may overflow; it is marked, the others go on
+            # no algorithm.initialize: the components start from the values set on them, and the exchange at point 0
+            # gives every input its value before the first step (tests/test_batch.py compares with the FMUs)
             for component in self.components.values():
-                self.failed |= component.initialize()
+                self.failed |= component.initialize(sc.start_s)
             for obs in self.observers:
                 obs.on_start(self)
             for k in range(sc.steps):
                 self.begin_point(k)
                 for component in self.components.values():
                     self.failed |= component.step(self.time, sc.step_s)
+                self.algorithm.after_steps(self, k)
                 if self.failed.all():
                     return
             self.end_point()

@@ -5,7 +5,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from pendubot.batch.components import COMPONENTS
 from pendubot.build.bundle import SOURCES, package_name
 from pendubot.cosim.instances import Instance, _file_key
 
@@ -21,7 +20,7 @@ def unsupported(scenario):
     for name, component in scenario.components.items():
         instances[name] = Instance(name, component.fmu)
         model = instances[name].description.modelName
-        if model not in COMPONENTS:
+        if model not in SOURCES:
             return f"component {name} ({component.fmu.name}) is {model!r}, which the batch engine has no model of"
         if not bundles_these_sources(component.fmu, model):
             return (f"component {name} ({component.fmu.name}) was not built from this checkout's sources (rebuild it "

@@ -1,5 +1,6 @@
-"""What each FMU bundles: its adapter, its plain modules and the runtime, as one package named after the model and
-a hash of those files (resources/<model>_<hash8>/). Standard library only, and no pythonfmu: the batch engine reads
+"""What each FMU bundles: its component (the description both engines run), its plain modules and the runtime (the
+generic pythonfmu adapter and the component vocabulary), as one package named after the model and a hash of those
+files (resources/<model>_<hash8>/). Standard library only, and no pythonfmu: the batch engine reads
 these names in processes that run FMUs (where `import pythonfmu` could find a copy inside an FMU).
 
 The files are read from SOURCE_ROOT: the checkout, or the copies an installed package carries (pendubot/src/), which
@@ -13,14 +14,14 @@ from pendubot import SOURCE_PACKAGE, SOURCE_ROOT
 
 @dataclass(frozen=True)
 class FmuSource:
-    model: str        # model identifier and class name
-    script: str       # path relative to SOURCE_ROOT
-    modules: tuple    # plain modules bundled beside the script, relative to SOURCE_ROOT
+    model: str        # model identifier, and the name of its Component class
+    script: str       # the component's module, relative to SOURCE_ROOT
+    modules: tuple    # plain modules bundled beside it, relative to SOURCE_ROOT
 
     @property
-    def adapter_module(self):
-        """The adapter's import name: plant_src.pendubot_plant in the checkout, pendubot.src.plant_src.pendubot_plant
-        installed."""
+    def component_module(self):
+        """The component's import name: plant_src.pendubot_plant in the checkout,
+        pendubot.src.plant_src.pendubot_plant installed."""
         return SOURCE_PACKAGE + Path(self.script).with_suffix("").as_posix().replace("/", ".")
 
 
@@ -48,14 +49,16 @@ FMU_SOURCES = (
 )
 SOURCES = {source.model: source for source in FMU_SOURCES}
 RUNTIME_SOURCE = "fmu_runtime/guarded_slave.py"   # bundled as runtime.py in each FMU's package
+COMPONENT_SOURCE = "fmu_runtime/component.py"     # bundled as component.py
 
 
 def package_files(source):
-    """{file name: bytes} of the package an FMU bundles: its source package's __init__.py, the adapter, its plain
+    """{file name: bytes} of the package an FMU bundles: its source package's __init__.py, the component, its plain
     modules and the runtime, all as they are in the checkout (or an installed package's copy of it)."""
     folder = (SOURCE_ROOT / source.script).parent
     files = {"__init__.py": (folder / "__init__.py").read_bytes(),
-             "runtime.py": (SOURCE_ROOT / RUNTIME_SOURCE).read_bytes()}
+             "runtime.py": (SOURCE_ROOT / RUNTIME_SOURCE).read_bytes(),
+             "component.py": (SOURCE_ROOT / COMPONENT_SOURCE).read_bytes()}
     for path in (source.script, *source.modules):
         files[Path(path).name] = (SOURCE_ROOT / path).read_bytes()
     return files

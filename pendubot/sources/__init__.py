@@ -10,8 +10,8 @@ imports plant_src.pendubot_dynamics and the host code see one module. An install
 package but pendubot: the wheel carries the same files as pendubot.src.plant_src, pendubot.src.controller_src and
 pendubot.src.fmu_runtime (pyproject.toml's package-dir), and this package hands out those.
 
-Only the plain modules are here (standard library only, no pythonfmu); an adapter is imported by its name in this
-checkout or installation, pendubot.build.bundle.FmuSource.adapter_module.
+Only the plain modules are here (standard library only, no pythonfmu); a component is imported by its name in this
+checkout or installation, pendubot.build.bundle.FmuSource.component_module.
 """
 import sys
 
