@@ -1,7 +1,8 @@
-"""Timed events of a scenario ([[events]]) as a master manipulator."""
+"""Timed events of a scenario ([[events]]) as a master manipulator (pendubot.cosim.observers.Manipulator)."""
+from pendubot.cosim.observers import Manipulator
 
 
-class TimedEvents:
+class TimedEvents(Manipulator):
     """Manipulator for [[events]]: set a parameter/input at at_s (value), or offset a connected input (add)
     from at_s until until_s (default: one step)."""
 

@@ -1,28 +1,35 @@
 """A fixed-step co-simulation master over fmpy's FMU2Slave, for any FMI 2.0 co-simulation FMU.
 
-Default mode "sampled-data" (docs/scenarios.md, "Co-simulation semantics"): at each communication point t_k = t0 + k h (integer counter),
-the outputs are evaluated in the order given by the FMUs' ModelStructure dependencies (an instance comes after
-every instance feeding one of its direct-feedthrough inputs), inputs without feedthrough are set last, and only
-then does every FMU step over [t_k, t_k + h]. No delay is added: the chain noise -> estimator -> controller
-acts within the same instant, and the torque is held over the step, like the paper's Simulink model.
-Mode "jacobi": every FMU steps, then all values are exchanged (one step of delay per connection), which is
-how libcosim's fixed-step algorithm works; it exists for comparison with such masters. As in libcosim, the
-exchange in initialization mode propagates start values through the feedthrough chain, and the first exchange
-after exitInitializationMode is a Jacobi one too (what an FMU uses over [t0, t0 + h] is what its sources output
-right after initialization), so libcosim runs of our SSP exports match this mode (tests/test_ssp.py).
-
-Extension points in the style of libcosim: observers (on_start, on_step, on_end) see every communication point;
-manipulators change inputs or parameters at given times (see pendubot.cosim.events.TimedEvents).
+As in libcosim, three parts are kept apart, each in its own module with a declared interface:
+- the algorithm (pendubot.cosim.algorithms): when values move between the FMUs and in which order. Default is the
+  one the scenario's experiment.mode names (docs/scenarios.md, "Co-simulation semantics"):
+  "sampled-data" (SampledData): at each communication point t_k = t0 + k h (integer counter), the outputs are
+  evaluated in the order given by the FMUs' ModelStructure dependencies (an instance comes after every instance
+  feeding one of its direct-feedthrough inputs), inputs without feedthrough are set last, and only then does
+  every FMU step over [t_k, t_k + h]. No delay is added: the chain noise -> estimator -> controller acts within
+  the same instant, and the torque is held over the step, like the paper's Simulink model.
+  "jacobi" (Jacobi): every FMU steps, then all values are exchanged (one step of delay per connection), which is
+  how libcosim's fixed-step algorithm works; it exists for comparison with such masters. As in libcosim, the
+  exchange in initialization mode propagates start values through the feedthrough chain, and the first exchange
+  after exitInitializationMode is a Jacobi one too (what an FMU uses over [t0, t0 + h] is what its sources
+  output right after initialization), so libcosim runs of our SSP exports match this mode (tests/test_ssp.py).
+  Master(scenario, algorithm=...) takes any object with the methods of algorithms.Algorithm.
+- observers (pendubot.cosim.observers.Observer: on_start, on_step, on_end) see every communication point;
+- manipulators (pendubot.cosim.observers.Manipulator: before_exchange, transform) change inputs or parameters,
+  e.g. at given times (pendubot.cosim.events.TimedEvents).
+The master itself checks the scenario against the FMUs, plans the exchange (evaluation order, reads, inputs set
+early or late), makes the FMI calls and runs the loop.
 """
 from collections import defaultdict
 
 from fmpy.fmi1 import FMICallException
 
+from pendubot.cosim.algorithms import ALGORITHM_METHODS, algorithm_for
 from pendubot.cosim.instances import Instance
 from pendubot.cosim.scenario import ScenarioError
 from pendubot.cosim.values import implausible, value_problem
 from pendubot.fmi import values as fmi_values
-from pendubot.errors import FmuError
+from pendubot.errors import FmuError, UsageError
 from pendubot.fmi.instance import Status
 
 
@@ -32,8 +39,13 @@ class SimulationError(FmuError):
 
 
 class Master:
-    def __init__(self, scenario, observers=(), manipulators=(), warn=print):
+    """Plans and runs one scenario. algorithm: an object with the methods of pendubot.cosim.algorithms.Algorithm
+    (default: the one scenario.mode names); observers and manipulators: objects with the methods of
+    pendubot.cosim.observers.Observer and Manipulator (derived from them or not), called in the order given."""
+
+    def __init__(self, scenario, observers=(), manipulators=(), warn=print, algorithm=None):
         self.scenario = scenario
+        self.algorithm = algorithm_for(scenario.mode) if algorithm is None else _checked(algorithm)
         self.observers = list(observers)
         self.manipulators = list(manipulators)
         self.instances = {name: Instance(name, c.fmu) for name, c in scenario.components.items()}
@@ -179,19 +191,16 @@ class Master:
                 self.call(inst, "enterInitializationMode", inst.slave.enterInitializationMode)
                 for var_name, value in sc.components[inst.name].values.items():
                     self.set_value(inst, inst.variables[var_name], value)
-            self.exchange(sampled=True)
+            self.algorithm.initialize(self)
             for inst in self.instances.values():
                 self.call(inst, "exitInitializationMode", inst.slave.exitInitializationMode)
             for obs in self.observers:
                 obs.on_start(self)
             for k in range(sc.steps):
-                # jacobi, k = 0: one Jacobi exchange of the values after exitInitializationMode (as libcosim),
-                # so the first step has the same one-step delay per connection as every other step
-                self.begin_point(k, exchange=sc.mode == "sampled-data" or k == 0)
+                self.begin_point(k)
                 for inst in self.instances.values():
                     self.call(inst, "doStep", inst.slave.doStep, self.time, sc.step_s)
-                if sc.mode == "jacobi":
-                    self.exchange(sampled=False)
+                self.algorithm.after_steps(self, k)
             self.end_point()
             for inst in self.instances.values():
                 self.call(inst, "terminate", inst.slave.terminate)
@@ -208,23 +217,22 @@ class Master:
         if end_errors and completed:
             raise end_errors[0]
 
-    def begin_point(self, k, exchange=True):
-        """Communication point k: its time, the manipulators, the exchange (if due) and the observers."""
+    def begin_point(self, k):
+        """Communication point k: its time, the manipulators, the algorithm's exchange of the point and the
+        observers."""
         sc = self.scenario
         self.step_index, self.time = k, sc.start_s + k * sc.step_s
         for m in self.manipulators:
             m.before_exchange(self)
-        if exchange:
-            self.exchange(sampled=sc.mode == "sampled-data")
+        self.algorithm.at_point(self, k)
         self.notify()
 
     def end_point(self):
-        """The point after the last step: its time, the exchange (sampled-data mode) and the observers; no
+        """The point after the last step: its time, the algorithm's end exchange and the observers; no
         manipulators (nothing steps after it)."""
         sc = self.scenario
         self.step_index, self.time = sc.steps, sc.start_s + sc.steps * sc.step_s
-        if sc.mode == "sampled-data":
-            self.exchange(sampled=True)
+        self.algorithm.at_end(self)
         self.notify()
 
     def notify(self):
@@ -256,13 +264,16 @@ class Master:
     def set_values(self, inst, variables, values):
         self.call(inst, _label("set", variables), fmi_values.set_values, inst.slave, variables, values)
 
-    def _read_outputs(self, inst):
+    def read_outputs(self, inst):
+        """Read inst's outputs of the exchange plan (those connected or recorded) into self.values."""
         variables = self.reads[inst.name]
         if variables:
             for key, value in zip(self.read_keys[inst.name], self.get_values(inst, variables)):
                 self.values[key] = value
 
-    def _write_inputs(self, inst, links):
+    def write_inputs(self, inst, links):
+        """Set inst's inputs of links (self.early[inst.name] and/or self.late[inst.name]: (source key, input)
+        pairs) from self.values, through the manipulators' transform."""
         if links:
             targets = [dv for _, dv in links]
             if self.manipulators:
@@ -270,22 +281,6 @@ class Master:
             else:
                 values = [self.values[source] for source, _ in links]
             self.set_values(inst, targets, values)
-
-    def exchange(self, sampled):
-        """Move output values along the connections. sampled: in dependency order, within the instant
-        (every feedthrough input is set from an already evaluated source before its outputs are read);
-        otherwise (Jacobi) read every output first, then set every input."""
-        if sampled:
-            for inst in self.order:
-                self._write_inputs(inst, self.early[inst.name])
-                self._read_outputs(inst)
-            for inst in self.order:
-                self._write_inputs(inst, self.late[inst.name])
-        else:
-            for inst in self.order:
-                self._read_outputs(inst)
-            for inst in self.order:
-                self._write_inputs(inst, self.early[inst.name] + self.late[inst.name])
 
     def value(self, inst, var):
         """Current value of a variable: outputs from this point's exchange, others read from the FMU."""
@@ -296,6 +291,18 @@ class Master:
         for m in self.manipulators:
             value = m.transform(self, inst, var, value)
         return value
+
+
+def _checked(algorithm):
+    """algorithm, when it is an object with every method the master calls; else a UsageError saying what is wrong."""
+    if isinstance(algorithm, type):
+        raise UsageError(f"algorithm={algorithm.__name__} is a class; give the master an object of it: "
+                         f"algorithm={algorithm.__name__}()")
+    missing = [name for name in ALGORITHM_METHODS if not callable(getattr(algorithm, name, None))]
+    if missing:
+        raise UsageError(f"algorithm {algorithm!r} has no method {', '.join(missing)}; derive it from "
+                         "pendubot.cosim.algorithms.Algorithm")
+    return algorithm
 
 
 def _label(verb, variables):

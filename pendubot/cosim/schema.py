@@ -7,10 +7,11 @@ import difflib
 import math
 from dataclasses import dataclass
 
+from pendubot.cosim.algorithms import ALGORITHMS
 from pendubot.cosim.toml_file import key_name
 from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS, POSITIVE_PARAMETERS
 
-MODES = ("sampled-data", "jacobi")
+MODES = tuple(ALGORITHMS)   # experiment.mode: the names of the co-simulation algorithms
 COMBINE = ("product", "zip", "one_at_a_time")
 OPS = ("set", "add", "scale")
 PLOT_KINDS = ("vs_axis", "region", "mismatch", "pareto")
