@@ -19,11 +19,11 @@ import fmpy
 
 from pendubot import FMU_DIR
 from pendubot.fmi.harness import FmuHarness
-from pendubot.sources import pendubot_dynamics as dyn
-from pendubot.sources import pendubot_kalman as kf
-from pendubot.sources import pendubot_kalman_defaults as kd
-from pendubot.sources import pendubot_lqr as lqr
-from pendubot.sources import pendubot_noise as noise
+from pendubot.sources import dynamics as dyn
+from pendubot.sources import kalman as kf
+from pendubot.sources import kalman_defaults as kd
+from pendubot.sources import lqr as lqr
+from pendubot.sources import noise as noise
 
 STEP_S = 0.01
 INPUTS = {  # model -> (input names, inputs at step k)

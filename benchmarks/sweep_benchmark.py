@@ -60,10 +60,10 @@ def machine():
 def direct_lqg_run(scenario):
     """The LQG loop of scenarios/lqg.toml as plain calls: plant -> noise -> Kalman (filter form) -> LQR -> plant,
     sampled-data semantics as the master's (outputs at t_k, then every component steps over [t_k, t_k + h])."""
-    from pendubot.sources import pendubot_dynamics as dyn
-    from pendubot.sources import pendubot_kalman as kf
-    from pendubot.sources import pendubot_lqr as lqr
-    from pendubot.sources import pendubot_noise as noise
+    from pendubot.sources import dynamics as dyn
+    from pendubot.sources import kalman as kf
+    from pendubot.sources import lqr as lqr
+    from pendubot.sources import noise as noise
 
     c = {name: comp.values for name, comp in scenario.components.items()}
     mat = lambda name, rows, cols: [[c["kalman"][f"{name}_{i + 1}{j + 1}"] for j in range(cols)] for i in range(rows)]

@@ -12,29 +12,9 @@ DATA_ROOT = ROOT if CHECKOUT else PACKAGE_DIR / "data"
 FMU_DIR = DATA_ROOT / "fmus"
 SCENARIO_DIR = DATA_ROOT / "scenarios"
 # The FMUs' sources (plant_src/, controller_src/, fmu_runtime/, native/): the checkout's top-level folders, or the
-# copies an installed package carries as pendubot/src/ (the wheel's only top-level package is pendubot), imported
-# there as pendubot.src.plant_src ... (SOURCE_PACKAGE + "plant_src"); pendubot.sources hands out their modules.
+# copies an installed package carries as pendubot/src/ (the wheel's only top-level package is pendubot). Both are
+# imported as pendubot.src.plant_src ... (pendubot/src/__init__.py points that package at the checkout).
 SOURCE_ROOT = ROOT if CHECKOUT else PACKAGE_DIR / "src"
-SOURCE_PACKAGE = "" if CHECKOUT else "pendubot.src."
+SOURCE_PACKAGE = "pendubot.src."
 # Where `pendubot build` writes by default: the checkout's fmus/ and cross-check/, else the current folder's.
 BUILD_ROOT = ROOT if CHECKOUT else Path(".")
-
-
-class _CheckoutSources:
-    """Finds the checkout's plant_src/, controller_src/ and fmu_runtime/ as top-level packages when nothing else on
-    the path does: an editable install maps only what the wheel has (pendubot), so a command or test run outside
-    the checkout's folder would not find them. Last on sys.meta_path; a checkout only."""
-    NAMES = ("fmu_runtime", "plant_src", "controller_src")
-
-    @classmethod
-    def find_spec(cls, name, path=None, target=None):
-        if name not in cls.NAMES:
-            return None
-        from importlib.machinery import PathFinder
-        return PathFinder.find_spec(name, [str(ROOT)])
-
-
-if CHECKOUT:
-    import sys as _sys
-    if not any(getattr(f, "__name__", "") == "_CheckoutSources" for f in _sys.meta_path):
-        _sys.meta_path.append(_CheckoutSources)

@@ -179,7 +179,7 @@ def main(argv=None, observers=()):
     p.set_defaults(func=cmd_build)
     p = sub.add_parser("design", help="print the design that reproduces the paper's K and L")
     p.add_argument("--write-defaults", action="store_true",
-                   help="regenerate controller_src/pendubot_kalman_defaults.py (then run `pendubot build`)")
+                   help="regenerate controller_src/common/kalman_defaults.py (then run `pendubot build`)")
     p.set_defaults(func=cmd_design)
     p = sub.add_parser("run", help="run one scenario file or SSP archive")
     p.add_argument("scenario", help="a scenario TOML file (scenarios/lqg.toml, or a shipped name: lqg), or an SSP "

@@ -1,16 +1,16 @@
-"""The mass-adaptive Kalman filter (controller_src/pendubot_adaptive_kalman.py) and its FMU, AdaptiveKalmanEstimator.
+"""The mass-adaptive Kalman filter (controller_src/adaptive_kalman.py) and its FMU, AdaptiveKalmanEstimator.
 
 References:
-- the transition: the ZOH of pendubot_dynamics.linearize by scipy.linalg.expm of the augmented matrix
+- the transition: the ZOH of dynamics.linearize by scipy.linalg.expm of the augmented matrix
   [[A h, B h], [0, 0]], which the 4th-order series approximates to O((|A| h)^5); th scales the masses (the
   transition at th1 = 1.1 is the paper plant's with m1 = 0.11);
-- with the masses' prior tiny and no random walk the filter is the linear filter (pendubot_kalman) with the
+- with the masses' prior tiny and no random walk the filter is the linear filter (kalman) with the
   time-varying gain and Ad, Bd = upright_transition at th = (1, 1);
-- the mass columns J of the Jacobian F used by step (analytic derivatives, pendubot_adaptive_kalman.Upright and
+- the mass columns J of the Jacobian F used by step (analytic derivatives, adaptive_kalman.Upright and
   predict): read back from P(k+1|k) = F P F' + Qn with P the identity on the mass states and 0 elsewhere, against
   complex-step derivatives of the prediction (exact to rounding: no difference is taken, Squire and Trapp 1998);
   and J, Ad and x(k+1|k) of akf.prediction against the filter's earlier implementation, forward-mode dual numbers
-  through pendubot_dynamics.linearize (`Dual` below, as it was in the module), and against Richardson-extrapolated
+  through dynamics.linearize (`Dual` below, as it was in the module), and against Richardson-extrapolated
   central differences;
 - learning: on the LINEAR upright model at the true masses (th = (1.2, 0.8)), stabilized by the paper's LQR and
   excited by a known sum of sines, the ratios are learned: a linear plant is exactly the filter's model family, so
@@ -26,15 +26,15 @@ import pytest
 import scipy.linalg
 from fmpy import read_model_description
 
-from controller_src import pendubot_adaptive_kalman as akf
-from controller_src import pendubot_kalman as kf
-from controller_src import pendubot_kalman_defaults as kd
-from controller_src import pendubot_lqr as lqr
-from controller_src.pendubot_estimator_slave import VELOCITY_RN, padded
+from pendubot.sources import adaptive_kalman as akf
+from pendubot.sources import kalman as kf
+from pendubot.sources import kalman_defaults as kd
+from pendubot.sources import lqr as lqr
+from pendubot.sources.estimator import VELOCITY_RN, padded
 from pendubot import ROOT
 from pendubot.cosim.scenario import load_scenario
 from pendubot.run.runner import run_scenario
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import dynamics as dyn
 from test_fmu_bad_input import assert_refused, close_cleanly
 
 PAPER = dyn.PendubotParameters.paper()
@@ -156,7 +156,7 @@ def test_the_mass_columns_of_the_jacobian_are_the_derivatives_of_the_prediction(
 
 class Dual:
     """A value and its derivatives in (th1, th2): forward-mode differentiation. This is how the module computed J
-    before the analytic derivatives (pendubot_adaptive_kalman until issue 22), kept here as the reference."""
+    before the analytic derivatives (adaptive_kalman until issue 22), kept here as the reference."""
     __slots__ = ("v", "d1", "d2")
 
     def __init__(self, v, d1=0.0, d2=0.0):
@@ -199,7 +199,7 @@ class Dual:
 
 
 def dual_prediction(model, x, th1, th2, u, h):
-    """(x(k+1|k), Ad, J) as the module computed them before issue 22: pendubot_dynamics.linearize on Duals, the
+    """(x(k+1|k), Ad, J) as the module computed them before issue 22: dynamics.linearize on Duals, the
     4th-order series in Horner form with generic 4x4 products, x(k+1|k) = Ad x + Bd u differentiated forward."""
     def parts(a):
         return (a.v, a.d1, a.d2) if isinstance(a, Dual) else (a, 0.0, 0.0)
@@ -243,7 +243,7 @@ def test_the_analytic_jacobian_is_the_dual_number_one(th1, th2):
         F = np.array(F)
         Ad, J = F[:4, :4], F[:4, 4:]
         x_ref, Ad_ref, J_ref = (np.array(a) for a in dual_prediction(model, x, th1, th2, u, STEP_S))
-        # the values are the same operations in the same order as before (pendubot_dynamics.linearize, the Horner
+        # the values are the same operations in the same order as before (dynamics.linearize, the Horner
         # series): the same bits
         np.testing.assert_array_equal(Ad, Ad_ref)
         np.testing.assert_array_equal(x_next, x_ref)

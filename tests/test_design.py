@@ -20,7 +20,7 @@ from pendubot.cosim.scenario import ScenarioError, load_scenario
 from pendubot.design import lqg as design
 from pendubot.design.block import designed_values
 from pendubot.model import paper
-from controller_src import pendubot_lqr
+from pendubot.sources import lqr
 from significant_digits import assert_sig_digits
 
 PAPER_K = np.array([[-59.8531, -38.7811, -59.8290, -37.1507]])          # paper, Section III
@@ -43,7 +43,7 @@ def model():
 
 def test_paper_constants_transcribed():
     # reference: paper Section III (own transcription above) vs the copies used by the project
-    assert np.array_equal(np.array([pendubot_lqr.PAPER_K]), PAPER_K)
+    assert np.array_equal(np.array([lqr.PAPER_K]), PAPER_K)
     assert np.array_equal(paper.PAPER_L, PAPER_L)
     assert np.array_equal(paper.PAPER_QN, QN) and np.array_equal(paper.PAPER_RN_PRINTED, RN_PRINTED)
     assert np.array_equal(paper.PAPER_LQR_Q, Q_LQR) and np.array_equal(paper.PAPER_LQR_R, R_LQR)
@@ -171,9 +171,9 @@ def test_discrete_observer_poles_mirror_unstable_poles(model):
 def test_kalman_defaults_values():
     # reference: paper_design() and the paper's Qn, Rn-for-L; the defaults the KalmanEstimator FMU starts from.
     # Written to design.DEFAULTS_DIGITS (12) significant digits: equal to 1e-11 relative (rounding, 0.5e-11 at most).
-    from controller_src import pendubot_kalman_defaults as kd
+    from pendubot.sources import kalman_defaults as kd
     d = design.paper_design()
-    stale = "controller_src/pendubot_kalman_defaults.py is stale: run `pendubot design --write-defaults`, then `pendubot build`"
+    stale = "controller_src/common/kalman_defaults.py is stale: run `pendubot design --write-defaults`, then `pendubot build`"
     np.testing.assert_allclose(kd.AD, d["Ad"], rtol=1e-11, atol=1e-15, err_msg=stale)
     np.testing.assert_allclose(kd.BD, d["Bd"], rtol=1e-11, atol=1e-15, err_msg=stale)
     np.testing.assert_allclose(kd.M, d["M"], rtol=1e-11, atol=1e-15, err_msg=stale)

@@ -1,4 +1,4 @@
-"""Tests of plant_src/pendubot_dynamics.py against the paper's printed matrices and independent numerics.
+"""Tests of plant_src/dynamics.py against the paper's printed matrices and independent numerics.
 
 Reference values:
 - "paper" = Nguyen et al., "Application of LQG Control for Pendubot System" (README.md), Section II.B ("Analysis
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import dynamics as dyn
 from pendubot.design import lqg as design
 from pendubot.model import paper
 from significant_digits import assert_sig_digits

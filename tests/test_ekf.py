@@ -1,8 +1,8 @@
-"""The extended Kalman filter (controller_src/pendubot_ekf.py) and its FMU, ExtendedKalmanEstimator.
+"""The extended Kalman filter (controller_src/ekf.py) and its FMU, ExtendedKalmanEstimator.
 
 References:
-- the Jacobian: central differences of pendubot_dynamics.accelerations (any state), and the equilibrium
-  linearization pendubot_dynamics.linearize (which tests/test_design.py checks against the paper's A and B);
+- the Jacobian: central differences of dynamics.accelerations (any state), and the equilibrium
+  linearization dynamics.linearize (which tests/test_design.py checks against the paper's A and B);
 - the transition matrix: scipy.linalg.expm(A h), which its 4th-order series approximates to O((|A| h)^5);
 - near the upright point at rest the EKF is the linear filter with the time-varying gain (both linearize there);
 - consistency: NEES and NIS (Bar-Shalom, Li, Kirubarajan 2001, section 5.4) on the NONLINEAR plant with process
@@ -18,11 +18,11 @@ import pytest
 import scipy.linalg
 from scipy.stats import chi2
 
-from controller_src import pendubot_ekf as ekf
-from controller_src import pendubot_kalman as kf
-from controller_src import pendubot_kalman_defaults as kd
+from pendubot.sources import ekf as ekf
+from pendubot.sources import kalman as kf
+from pendubot.sources import kalman_defaults as kd
 from pendubot.design import lqg as design
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import dynamics as dyn
 
 PAPER = dyn.PendubotParameters.paper()
 STEP_S = 0.01

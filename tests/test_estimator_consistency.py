@@ -28,8 +28,8 @@ import pytest
 from fmpy import extract
 from scipy.stats import chi2
 
-from controller_src import pendubot_kalman as kf
-from controller_src import pendubot_kalman_defaults as kd
+from pendubot.sources import kalman as kf
+from pendubot.sources import kalman_defaults as kd
 from pendubot.design import lqg as design
 from pendubot.fmi.harness import FmuHarness
 from pendubot.model import paper
@@ -221,7 +221,7 @@ def run_fmu(path, unzip_dir, form, gain_mode, X, Y, U):
 
 
 def test_default_model_is_the_design_model():
-    # the FMU's default Ad, Bd (pendubot_kalman_defaults, generated from pendubot.design.lqg to 12 significant digits)
+    # the FMU's default Ad, Bd (kalman_defaults, generated from pendubot.design.lqg to 12 significant digits)
     # are the design's, recomputed here by the installed scipy: equal to 1e-11 relative (the rounding)
     np.testing.assert_allclose(AD, PAPER["Ad"], rtol=1e-11, atol=1e-15)
     np.testing.assert_allclose(BD, PAPER["Bd"], rtol=1e-11, atol=1e-15)

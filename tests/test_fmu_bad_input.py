@@ -13,7 +13,7 @@ import textwrap
 
 import pytest
 
-from controller_src import pendubot_modes as modes
+from pendubot.sources import modes as modes
 from pendubot.build.fmus import FMU_SOURCES
 from pendubot.model.states import PAPER_ORDER, PLANT_ORDER
 

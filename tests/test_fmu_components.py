@@ -1,9 +1,9 @@
 """FMU-level tests of the components: modelDescription, outputs against the plain modules, plant accuracy,
 and several instances in one process.
 
-References: the plain modules the FMUs wrap (plant_src.pendubot_dynamics, controller_src.pendubot_noise,
-controller_src.pendubot_kalman with controller_src.pendubot_kalman_defaults, controller_src.pendubot_lqr,
-controller_src.pendubot_swing_up, controller_src.pendubot_modes), run here in the test process on the same
+References: the plain modules the FMUs wrap (dynamics, noise,
+kalman with kalman_defaults, lqr,
+swing_up, modes), run here in the test process on the same
 inputs; scipy's DOP853 for the plant's accuracy; docs/fmus.md for the interface (units, dependencies, default
 experiment).
 """
@@ -17,17 +17,17 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
-from controller_src import pendubot_kalman as kf
-from controller_src import pendubot_kalman_defaults as kd
-from controller_src import pendubot_lqr as lqr
-from controller_src import pendubot_modes as modes
-from controller_src import pendubot_noise as noise
-from controller_src import pendubot_swing_up as su
+from pendubot.sources import kalman as kf
+from pendubot.sources import kalman_defaults as kd
+from pendubot.sources import lqr as lqr
+from pendubot.sources import modes as modes
+from pendubot.sources import noise as noise
+from pendubot.sources import swing_up as su
 from pendubot import FMU_DIR
 from pendubot.build.fmus import FMU_SOURCES
 from pendubot.design import lqg as design
 from pendubot.fmi.harness import FmuHarness
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import dynamics as dyn
 from pendubot.model.states import PAPER_ORDER, PLANT_ORDER
 
 MODELS = tuple(source.model for source in FMU_SOURCES)
@@ -475,7 +475,7 @@ SUPERVISOR_OUTPUTS = ("tau", "mode", "switch_time", "switches")
 
 
 def supervisor_reference(parameters, steps):
-    """(tau, mode, switch_time, switches) at every communication point t_k = k h, from pendubot_modes: the mode
+    """(tau, mode, switch_time, switches) at every communication point t_k = k h, from modes: the mode
     there follows from the inputs there and the mode committed by the steps before."""
     P = [[parameters.get(f"P_{i + 1}{j + 1}", modes.PAPER_LQR_P[i][j]) for j in range(4)] for i in range(4)]
     region = [P, parameters.get("catch_level", modes.CATCH_LEVEL), parameters.get("release_angle", modes.RELEASE_ANGLE)]

@@ -209,8 +209,8 @@ if __name__ != "__main__":
         """Found by the 2000-example run: at t = 1e16 a step of 0.01 leaves the communication point where it was
         (0.01 is below the spacing of doubles there), but the filter advances; the estimator's output caches were
         keyed on the communication point and kept showing the values from before. Reference: the plain filter."""
-        from controller_src import pendubot_kalman as kf
-        from controller_src import pendubot_kalman_defaults as kd
+        from pendubot.sources import kalman as kf
+        from pendubot.sources import kalman_defaults as kd
         P0 = [[1e-2 if i == j else 0.0 for j in range(4)] for i in range(4)]
         fmu = open_fmu("KalmanEstimator")
         fmu.initialize(start_time=1e16, gain_mode=1, **{f"P0_{i + 1}{j + 1}": P0[i][j] for i in range(4)
@@ -294,7 +294,7 @@ def legal_values(st):
 
 
 # outputs that follow their inputs whatever the phase. Not the Supervisor: a NaN state selects swinging up
-# (pendubot_modes: nothing balances a NaN state), its mode and count are integers, and tau passes on the swing-up
+# (modes: nothing balances a NaN state), its mode and count are integers, and tau passes on the swing-up
 # torque as it is
 NAN_PROPAGATING = ("NoiseSource", "LqrGain", "SwingUpController")
 

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from controller_src import pendubot_kalman as kf
-from controller_src import pendubot_modes as modes
-from controller_src import pendubot_kalman_defaults as kd
+from pendubot.sources import kalman as kf
+from pendubot.sources import modes as modes
+from pendubot.sources import kalman_defaults as kd
 from pendubot.model.states import PAPER_ORDER
 
 STEP_S = 0.01
@@ -222,7 +222,7 @@ def test_supervisor_state_includes_the_mode(open_fmu, case):
     """Sensitivity of the supervisor cases: the mode switches before and after SPLIT, and after SPLIT a fresh
     instance (swinging up, no switch yet) given the same inputs shows other outputs; so the round trip above
     restores the mode, the switch time and the count, not only the registered variables. Reference:
-    pendubot_modes.next_mode on the inputs (test_fmu_components checks the FMU against it step by step)."""
+    modes.next_mode on the inputs (test_fmu_components checks the FMU against it step by step)."""
     model, parameters, inputs, outputs = CASES[case]
     fmu = open_fmu(model)
     fmu.initialize(**parameters)

@@ -1,4 +1,4 @@
-"""Tests of controller_src/pendubot_kalman.py (DiscreteKalmanFilter, covariance_problems).
+"""Tests of controller_src/kalman.py (DiscreteKalmanFilter, covariance_problems).
 
 Reference: an independent numpy Kalman filter written below from the textbook equations (Simon, "Optimal State
 Estimation", ch. 5; paper eqs. (11), (15)-(16) with (16) read as M = P C'(C P C' + R)^-1):
@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from controller_src import pendubot_kalman as kf
-from controller_src import pendubot_kalman_defaults as defaults
-from controller_src import pendubot_lqr as lqr
+from pendubot.sources import kalman as kf
+from pendubot.sources import kalman_defaults as defaults
+from pendubot.sources import lqr as lqr
 from pendubot.design import lqg as design
 
 C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])

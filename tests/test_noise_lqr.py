@@ -1,4 +1,4 @@
-"""Tests of controller_src/pendubot_noise.py (GaussianNoise) and controller_src/pendubot_lqr.py.
+"""Tests of controller_src/noise.py (GaussianNoise) and controller_src/lqr.py.
 
 References:
 - Noise: sampling statistics of N iid Gaussian draws: the sample mean has std sigma/sqrt(N), the sample variance
@@ -16,8 +16,8 @@ import sys
 import numpy as np
 import pytest
 
-from controller_src import pendubot_noise as noise
-from controller_src import pendubot_lqr as lqr
+from pendubot.sources import noise as noise
+from pendubot.sources import lqr as lqr
 
 N = 100_000
 VARIANCES = (0.001, 0.01, 0.0, 2.0)
@@ -84,7 +84,7 @@ def test_noise_same_seed_identical_in_process():
 
 def test_noise_same_seed_identical_across_processes():
     # reference: a separate interpreter (the project venv's python) prints repr of the same draws
-    code = ("from controller_src import pendubot_noise as n; g = n.GaussianNoise(seed=99, channels=2); "
+    code = ("from pendubot.sources import noise as n; g = n.GaussianNoise(seed=99, channels=2); "
             "print(repr([g.draw((0.001, 0.01)) for _ in range(50)]))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == repr(draw_sequence(99, 50, (0.001, 0.01)))

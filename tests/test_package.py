@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pendubot import ROOT, SCENARIO_DIR, shipped
-from pendubot.build.bundle import FMU_SOURCES, RUNTIME_SOURCE
+from pendubot.build.bundle import FMU_SOURCES, bundled_files
 from pendubot.build.native_proxy import PREBUILT_PROXY
 
 
@@ -102,9 +102,9 @@ def test_the_wheel_carries_the_fmus_and_the_shipped_scenarios(wheel):
 
 def test_the_wheel_carries_every_file_an_fmu_build_reads_byte_for_byte(wheel):
     """Each FMU's bundled files (pendubot.build.bundle) and the prebuilt proxy, under pendubot/src/."""
-    read = {RUNTIME_SOURCE, PREBUILT_PROXY.relative_to(ROOT).as_posix()}
+    read = {PREBUILT_PROXY.relative_to(ROOT).as_posix()}
     for source in FMU_SOURCES:
-        read |= {source.script, *source.modules, f"{Path(source.script).parent.as_posix()}/__init__.py"}
+        read |= set(bundled_files(source))
     with zipfile.ZipFile(wheel) as archive:
         names = set(archive.namelist())
         missing = sorted(p for p in read if f"pendubot/src/{p}" not in names)
@@ -118,13 +118,13 @@ def test_the_wheel_carries_every_file_an_fmu_build_reads_byte_for_byte(wheel):
 def test_installed_there_is_no_top_level_fmu_source_package_and_pendubot_is_the_installed_copy(venv, tmp_path):
     code = ("import importlib.util, json, pendubot, pendubot.sources as s; print(json.dumps([pendubot.__file__, "
             "[importlib.util.find_spec(n) is None for n in ('plant_src', 'controller_src', 'fmu_runtime')], "
-            "s.pendubot_lqr.__name__, s.pendubot_dynamics.__file__]))")
+            "s.lqr.__name__, s.dynamics.__file__]))")
     where, absent, lqr_name, dynamics_file = json.loads(_ok(_python(venv, code, tmp_path)).stdout)
     site = _site(venv)
     assert Path(where) == site / "pendubot" / "__init__.py"
     assert absent == [True, True, True]
-    assert lqr_name == "pendubot.src.controller_src.pendubot_lqr"
-    assert Path(dynamics_file) == site / "pendubot" / "src" / "plant_src" / "pendubot_dynamics.py"
+    assert lqr_name == "pendubot.src.controller_src.common.lqr"
+    assert Path(dynamics_file) == site / "pendubot" / "src" / "plant_src" / "dynamics.py"
 
 
 def test_installed_pendubot_runs_the_names_list_prints_and_short_names(venv, tmp_path):

@@ -17,7 +17,7 @@ import pendubot
 from pendubot import FMU_DIR, ROOT
 from pendubot.design.lqg import lqr_gain, linear_model
 from pendubot.run.runner import run_scenario
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import dynamics as dyn
 
 H = 0.01
 STEPS = 400

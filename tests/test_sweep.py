@@ -168,7 +168,7 @@ def test_design_weight_axis_recomputes_the_gain_with_python_control(tmp_path):
     text = 'base = "@S/lqr_nominal.toml"\n[axes]\n"design.lqr_R" = [1.0, 10.0]\n"design.plant.m1" = [0.1, 0.12]\n'
     specs = sw.expand(sw.load_sweep(write_sweep(tmp_path, text)))
     assert len(specs) == 4
-    from plant_src.pendubot_dynamics import PendubotParameters
+    from pendubot.sources.dynamics import PendubotParameters
     for spec in specs:
         scenario = sw.build_scenario(spec)
         A, B = design.linear_model(PendubotParameters.paper(m1=spec.design["plant.m1"]))
@@ -189,7 +189,7 @@ def test_design_axes_on_both_estimators_set_their_own_parameters(tmp_path):
     linear, extended = (sw.build_scenario(s) for s in sw.expand(sw.load_sweep(write_sweep(tmp_path, text))))
     kalman = linear.components["kalman"].values
     assert kalman["sensors"] == 4 and kalman["Qn_22"] == 1e-6 and "M_44" in kalman
-    from plant_src.pendubot_dynamics import PendubotParameters
+    from pendubot.sources.dynamics import PendubotParameters
     Ad, _ = design.discretize_zoh(*design.linear_model(PendubotParameters.paper(m2=0.09)))
     M = design.DiscreteKalmanDesign(Ad, np.diag([1e-8, 1e-6, 1e-8, 1e-6]), 1e-3 * np.eye(4), design.C_WITH_VELOCITIES).M
     np.testing.assert_allclose([[kalman[f"M_{i}{j}"] for j in range(1, 5)] for i in range(1, 5)], M, rtol=1e-12)

@@ -1,8 +1,8 @@
-"""The swing-up law (controller_src/pendubot_swing_up.py), the mode logic (pendubot_modes.py) and the swing-up
+"""The swing-up law (controller_src/swing_up.py), the mode logic (modes.py) and the swing-up
 scenario through the FMUs (SwingUpController, Supervisor, LqrGain with wrapped angles).
 
 References:
-- partial feedback linearization: the torque makes the plant's own accelerations (pendubot_dynamics) give link 1
+- partial feedback linearization: the torque makes the plant's own accelerations (dynamics) give link 1
   the commanded acceleration, to rounding;
 - link 2's energy if link 1 stopped: its rate is qd1 G, checked against a central difference along a free motion
   of the plant (no friction), and it is link 2's own energy (1/2 (m22 (qd1 + qd2))^2 / m22 + potential) when
@@ -17,12 +17,12 @@ import math
 import numpy as np
 import pytest
 
-from controller_src import pendubot_modes as modes
-from controller_src import pendubot_swing_up as su
-from controller_src.pendubot_lqr import deviation, wrapped
+from pendubot.sources import modes as modes
+from pendubot.sources import swing_up as su
+from pendubot.sources.lqr import deviation, wrapped
 from pendubot import ROOT
 from pendubot.run.runner import run_scenario
-from plant_src import pendubot_dynamics as dyn
+from pendubot.sources import dynamics as dyn
 
 P = dyn.PendubotParameters.paper()
 RNG = np.random.default_rng(14)

@@ -4,7 +4,7 @@ scenarios/lqr_catch.toml balances or not.
     .venv/bin/python tools/catch_region_points.py
 
 For each level c in LEVELS the same DIRECTIONS random directions (normal in R^4, seed SEED) are scaled onto
-x' P x = c, with P the Riccati solution of the paper's LQR (pendubot_modes.PAPER_LQR_P), x = [q1 - pi/2, qd1,
+x' P x = c, with P the Riccati solution of the paper's LQR (modes.PAPER_LQR_P), x = [q1 - pi/2, qd1,
 q2, qd2]. The sweep's axes are zipped: one run per (level, direction). The level also sets the supervisor's
 catch_level, which is not used there (the supervisor starts balancing): it labels the runs.
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pendubot.sources.pendubot_modes import PAPER_LQR_P
+from pendubot.sources.modes import PAPER_LQR_P
 
 LEVELS = (0.01, 0.02, 0.04, 0.08, 0.16, 0.32, 0.64)
 DIRECTIONS = 60

@@ -1,6 +1,6 @@
 """A run's standard normals as the NoiseSource FMU draws them, made with numpy.
 
-The FMU calls random.Random(seed).gauss(0.0, 1.0) once per channel and draw (controller_src/pendubot_noise.py).
+The FMU calls random.Random(seed).gauss(0.0, 1.0) once per channel and draw (controller_src/noise.py).
 Here the same Mersenne Twister state goes into numpy's MT19937, whose random_sample gives the same doubles as
 random(), and gauss's Box-Muller pair (Lib/random.py, the same on Python 3.11 to 3.13) is applied elementwise:
 x = 2 pi u1, r = sqrt(-2 log(1 - u2)), then r cos x and r sin x, each as 0.0 + z * 1.0. About 4 times faster than
@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from pendubot.sources.pendubot_noise import GaussianNoise
+from pendubot.sources.noise import GaussianNoise
 
 TWOPI = 2.0 * math.pi   # random.TWOPI
 

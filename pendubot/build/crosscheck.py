@@ -17,15 +17,15 @@ import numpy as np
 
 from pendubot import __version__
 from pendubot.model.states import PAPER_ORDER, UPRIGHT
-from pendubot.sources import pendubot_adaptive_kalman as akf
-from pendubot.sources import pendubot_dynamics as dyn
-from pendubot.sources import pendubot_ekf as ekf
-from pendubot.sources import pendubot_kalman as kf
-from pendubot.sources import pendubot_kalman_defaults as kd
-from pendubot.sources import pendubot_lqr as lqr
-from pendubot.sources import pendubot_modes as modes
-from pendubot.sources import pendubot_noise as noise
-from pendubot.sources import pendubot_swing_up as su
+from pendubot.sources import adaptive_kalman as akf
+from pendubot.sources import dynamics as dyn
+from pendubot.sources import ekf as ekf
+from pendubot.sources import kalman as kf
+from pendubot.sources import kalman_defaults as kd
+from pendubot.sources import lqr as lqr
+from pendubot.sources import modes as modes
+from pendubot.sources import noise as noise
+from pendubot.sources import swing_up as su
 
 START_S, STOP_S, STEP_S, REL_TOL = 0.0, 4.0, 0.01, 1e-6
 TIME = np.arange(int(round((STOP_S - START_S) / STEP_S)) + 1) * STEP_S + START_S

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from pendubot.cosim.algorithms import ALGORITHMS
 from pendubot.cosim.toml_file import key_name
-from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS, POSITIVE_PARAMETERS
+from pendubot.sources.dynamics import PAPER_PARAMETERS, POSITIVE_PARAMETERS
 
 MODES = tuple(ALGORITHMS)   # experiment.mode: the names of the co-simulation algorithms
 COMBINE = ("product", "zip", "one_at_a_time")

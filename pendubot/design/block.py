@@ -7,7 +7,7 @@ or the adaptive Kalman filter Qn, Rn, P0 and its model's parameters), as a pure 
 import numpy as np
 
 from pendubot.cosim.scenario import ScenarioError
-from pendubot.sources.pendubot_dynamics import PendubotParameters
+from pendubot.sources.dynamics import PendubotParameters
 
 PHYSICAL_MODEL_ESTIMATORS = ("ExtendedKalmanEstimator", "AdaptiveKalmanEstimator")   # a model of m1 .. b2, no Ad, Bd
 

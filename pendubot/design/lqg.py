@@ -17,8 +17,8 @@ import control
 import numpy as np
 import scipy.linalg
 
-from pendubot.sources import pendubot_kalman as kf
-from pendubot.sources import pendubot_dynamics as dyn
+from pendubot.sources import kalman as kf
+from pendubot.sources import dynamics as dyn
 from pendubot.model.paper import PAPER_LQR_Q, PAPER_LQR_R, PAPER_QN, PAPER_RN_FOR_L, TS_S
 
 
@@ -103,12 +103,12 @@ __all__ = ["linear_model", "discretize_zoh", "lqr_gain", "continuous_kalman_gain
            "DiscreteKalmanDesign", "paper_design"]
 
 
-KALMAN_DEFAULTS_PATH = "controller_src/pendubot_kalman_defaults.py"
+KALMAN_DEFAULTS_PATH = "controller_src/common/kalman_defaults.py"
 DEFAULTS_DIGITS = 12  # significant digits written: scipy's last bits vary with its version and the CPU, these do not
 
 
 def kalman_defaults_source():
-    """Text of controller_src/pendubot_kalman_defaults.py: the KalmanEstimator's default parameters."""
+    """Text of controller_src/common/kalman_defaults.py: the KalmanEstimator's default parameters."""
     d = paper_design()
 
     def fmt(a):

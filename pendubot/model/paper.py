@@ -3,8 +3,8 @@ its printed L follows from Rn = diag(0.001, 0.01), not from the printed diag(0.0
 tests/test_design.py checks what reproduces each of them (pendubot/design/lqg.py)."""
 import numpy as np
 
-from pendubot.sources.pendubot_lqr import PAPER_K               # K = [-59.8531, -38.7811, ...]
-from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS   # Table 2
+from pendubot.sources.lqr import PAPER_K               # K = [-59.8531, -38.7811, ...]
+from pendubot.sources.dynamics import PAPER_PARAMETERS   # Table 2
 
 __all__ = ["PAPER_K", "PAPER_PARAMETERS", "TS_S", "PAPER_LQR_Q", "PAPER_LQR_R", "PAPER_QN", "PAPER_RN_PRINTED",
            "PAPER_RN_FOR_L", "PAPER_L", "PAPER_A", "PAPER_B", "PAPER_CONTROLLABILITY"]

@@ -1,6 +1,6 @@
 """The Pendubot's states, in the two orders in use, and the upright operating point.
 
-The plant (plant_src.pendubot_dynamics and the PendubotPlant FMU) orders its state (q1, q2, qd1, qd2); the
+The plant (dynamics and the PendubotPlant FMU) orders its state (q1, q2, qd1, qd2); the
 paper's linear model, K, L and the Kalman filter order it x = [q1, qd1, q2, qd2]. Angles: q1 from the horizontal,
 q2 relative to link 1; upright is q1 = pi/2, q2 = 0.
 """

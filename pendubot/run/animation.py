@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 
 from pendubot.errors import UsageError  # noqa: E402
-from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS  # noqa: E402
+from pendubot.sources.dynamics import PAPER_PARAMETERS  # noqa: E402
 
 MODE_COLOURS = {0: ("tab:orange", "swinging up"), 1: ("tab:blue", "balancing")}
 

@@ -2,7 +2,7 @@
 a swing-up's (swung_up, time_to_balance, switches)."""
 import numpy as np
 
-from pendubot.sources.pendubot_lqr import wrapped
+from pendubot.sources.lqr import wrapped
 from pendubot.model.states import BALANCE_LIMIT_RAD, MEASURED_CHANNELS, PLANT_ORDER, UPRIGHT
 
 SETTLE_S, SETTLE_TOLERANCE_RAD = 2.0, 0.05   # a swing-up's default check: within 0.05 rad over the last 2 s

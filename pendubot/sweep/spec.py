@@ -309,7 +309,7 @@ def target_info(sweep, scenario, base_name, target, optional=False):
             raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no design.kalman_component; "
                                              "remove the base or the target")
         if key.startswith("plant."):
-            from pendubot.sources.pendubot_dynamics import PAPER_PARAMETERS
+            from pendubot.sources.dynamics import PAPER_PARAMETERS
             if not d:
                 raise sweep.target_error(target, f"{where}: {target}: base {base_name} has no [design] block")
             name = key[len("plant."):]

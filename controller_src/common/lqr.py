@@ -5,7 +5,7 @@ With wrap, the angle deviations are taken into [-pi, pi): for a plant that may h
 """
 import math
 
-from .pendubot_sums import bounded, dot
+from .sums import bounded, dot
 
 # The paper's printed gain (Section III); control law u = -K x.
 PAPER_K = (-59.8531, -38.7811, -59.8290, -37.1507)

@@ -1,11 +1,11 @@
 """The SwingUpController component: partial feedback linearization of link 1 with an energy outer loop that swings
-link 2 up (pendubot_swing_up)."""
+link 2 up (swing_up)."""
 import math
 
-from .component import Component, real
-from . import pendubot_dynamics as dyn
-from . import pendubot_swing_up as su
-from .pendubot_lqr import STATE_INPUTS
+from ...fmu_runtime.component import Component, real
+from ...plant_src import dynamics as dyn
+from . import swing_up as su
+from ..common.lqr import STATE_INPUTS
 
 INPUTS = tuple(name for name, _, _ in STATE_INPUTS)
 GAINS = tuple(zip(su.GAIN_NAMES, su.DEFAULT_GAINS, (None, None, None, "1/s", "rad/s2"), (

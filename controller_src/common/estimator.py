@@ -11,8 +11,8 @@ mass ratios), which the estimate carries after the four of x.
 """
 import math
 
-from .component import Component, integer, number_list, real
-from . import pendubot_kalman as kf
+from ...fmu_runtime.component import Component, integer, number_list, real
+from . import kalman as kf
 
 STATE = (("q1", "rad", "angle of link 1"), ("qd1", "rad/s", "angular velocity of link 1"),
          ("q2", "rad", "angle of link 2 relative to link 1"), ("qd2", "rad/s", "angular velocity of link 2"))

@@ -1,11 +1,11 @@
-"""The ExtendedKalmanEstimator component: the extended Kalman filter on the nonlinear Pendubot model (pendubot_ekf).
+"""The ExtendedKalmanEstimator component: the extended Kalman filter on the nonlinear Pendubot model (ekf).
 A drop-in for KalmanEstimator: the same inputs and outputs, Qn, Rn, P0, initial estimate, form and sensors
-(pendubot_estimator_slave); in place of Ad, Bd, M and the operating point it has the model's physical parameters."""
-from .component import integer, real
-from .pendubot_estimator_slave import Estimator, estimator_variables, noise_matrices
-from . import pendubot_dynamics as dyn
-from . import pendubot_ekf as ekf
-from . import pendubot_kalman_defaults as defaults
+(estimator); in place of Ad, Bd, M and the operating point it has the model's physical parameters."""
+from ...fmu_runtime.component import integer, real
+from ..common.estimator import Estimator, estimator_variables, noise_matrices
+from ...plant_src import dynamics as dyn
+from . import ekf
+from ..common import kalman_defaults as defaults
 
 MAX_SUBSTEPS = 1000  # a bound, so that a huge value cannot make one doStep run for hours
 

@@ -1,5 +1,6 @@
-"""Sums the controller-side plain modules share (pendubot_kalman, pendubot_lqr, pendubot_modes,
-pendubot_adaptive_kalman): the dot product, a Cholesky test and a bound that keeps NaN. Standard library only (bundled in the FMUs whose modules use them)."""
+"""Sums the controller-side plain modules share (kalman, lqr, the supervisor's modes, adaptive_kalman): the dot
+product, a Cholesky test and a bound that keeps NaN. Standard library only (bundled in the FMUs whose modules use
+them)."""
 import math
 
 

@@ -9,8 +9,8 @@ chatter on the edge of either.
 """
 import math
 
-from .pendubot_lqr import deviation
-from .pendubot_sums import dot, is_positive_definite
+from ..common.lqr import deviation
+from ..common.sums import dot, is_positive_definite
 
 SWING_UP, BALANCE = 0, 1
 MODES = (SWING_UP, BALANCE)

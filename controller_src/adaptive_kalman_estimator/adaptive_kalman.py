@@ -1,14 +1,14 @@
 """Kalman filter at the upright point that also estimates the two link masses. Standard library only (runs in the
 AdaptiveKalmanEstimator FMU).
 
-The linear filter (pendubot_kalman) trusts one model: with the real masses 25 percent off, its prediction is biased
+The linear filter (kalman) trusts one model: with the real masses 25 percent off, its prediction is biased
 and the loop balances less often than the LQR without a filter. This filter carries the masses as two more states,
 their ratios to the model's: z = [x, th1, th2] with x = [q1 - pi/2, qd1, q2, qd2] (the linear filter's) and the
 masses th1 m1, th2 m2 (m1, m2: the model's). At communication point k, with the step h and the torque u_k held:
     measurement update (uses y_k): the linear filter's with the time-varying gain, on z (y measures x only);
         then th1, th2 are kept within 1 -+ mass_range (a model with no mass has no meaning)
     time update (uses u_k): x(k+1|k) = Ad(th) x(k|k) + Bd(th) u_k,  th(k+1|k) = th(k|k),
-        with A(th), B(th) the upright linearization (pendubot_dynamics.linearize) at the masses th1 m1, th2 m2,
+        with A(th), B(th) the upright linearization (dynamics.linearize) at the masses th1 m1, th2 m2,
         Ad = I + A h + ... + (A h)^4/24 and Bd = (h + A h^2/2 + ... + A^3 h^4/24) B (the ZOH to 4th order);
         P(k+1|k) = F P(k|k) F' + diag(Qn, mass_walk, mass_walk),  F = [[Ad(th), J], [0, I]],
         J = d(Ad(th) x + Bd(th) u)/d(th1, th2), exact (analytic, `Upright`).
@@ -17,15 +17,15 @@ balanced less often in the loop with the LQR (docs/design.md, "Beyond the paper"
 
 The cost (this filter runs in every step of the recommended design, in the FMU and for every run of the batch
 engine, where each operation is one on an array of runs): the upright linearization is written out with the
-lumped constants of the model (`Upright`, the operations of pendubot_dynamics.linearize at q = (pi/2, 0)), its
+lumped constants of the model (`Upright`, the operations of dynamics.linearize at q = (pi/2, 0)), its
 derivatives in th analytically (it is rational in the masses); J = h d(S w)/d th with w = A x + B u, since
 Ad x + Bd u = x + h S w with S = I + A h/2 + (A h)^2/6 + (A h)^3/24; the products with A h use its two rows of
 zeros and a one; the covariance updates use the blocks of F, the selection C and the symmetry of P.
 """
 import math
 
-from . import pendubot_kalman as kf
-from .pendubot_sums import bounded
+from ..common import kalman as kf
+from ..common.sums import bounded
 
 MASS_STD = 0.25 / math.sqrt(3.0)   # default prior std of th1, th2: that of a ratio uniform within 1 -+ 0.25
 MASS_WALK = 1e-8                   # default random-walk variance of th1, th2 per step: the masses barely drift
@@ -33,7 +33,7 @@ MASS_RANGE = 0.5                   # default bound: th1, th2 within 1 -+ 0.5, tw
 
 
 def _dot4(a, b):
-    """a[0] b[0] + ... + a[3] b[3], added left to right (pendubot_sums.dot without its leading 0.0 +)."""
+    """a[0] b[0] + ... + a[3] b[3], added left to right (sums.dot without its leading 0.0 +)."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
 
 
@@ -50,7 +50,7 @@ def _times2(a, b):
 
 
 def inverse(a):
-    """Inverse of an innovation covariance C P C' + Rn (2x2 or 4x4): pendubot_kalman.inverse for 2x2 (closed form),
+    """Inverse of an innovation covariance C P C' + Rn (2x2 or 4x4): kalman.inverse for 2x2 (closed form),
     4x4 by its 2x2 blocks [[A, B], [C, D]] with the Schur complement Sc = D - C A^-1 B (A and Sc are positive
     definite for such a matrix): [[A^-1 + E Sc^-1 F, -E Sc^-1], [-Sc^-1 F, Sc^-1]], E = A^-1 B, F = C A^-1."""
     if len(a) == 2:
@@ -76,7 +76,7 @@ def _times_ah(r1, r3, h, m):
 
 class Upright:
     """The upright linearization of a model as a function of the mass ratios th1, th2, with its derivatives.
-    model: {name: value} of pendubot_dynamics.MODEL_PARAMETERS (floats, or arrays of runs). What depends on the model
+    model: {name: value} of dynamics.MODEL_PARAMETERS (floats, or arrays of runs). What depends on the model
     only is computed here, once; transition() does what depends on th (floats, arrays, or complex numbers: + - * /
     only, the same operations on each)."""
 
@@ -87,7 +87,7 @@ class Upright:
         self.lc1_2, self.l1_2, self.lc2_2, self.lc1 = lc1 ** 2, l1 ** 2, lc2 ** 2, lc1
         self.c2 = math.cos(0.0)                                             # q2 = 0
         self.s1, self.s12 = math.sin(math.pi / 2), math.sin(math.pi / 2 + 0.0)   # q1 = pi/2
-        # derivatives of the lumped constants (pendubot_dynamics.PendubotParameters) in th1 (..._1) and th2 (..._2):
+        # derivatives of the lumped constants (dynamics.PendubotParameters) in th1 (..._1) and th2 (..._2):
         # m1 = th1 m1_model and m2 = th2 m2_model enter linearly; beta2, beta3, beta5 do not depend on m1
         m1, m2 = self.m1, self.m2
         db1_1, db1_2 = m1 * self.lc1_2, m2 * self.l1_2        # beta1 = m1 lc1^2 + m2 l1^2 + I1
@@ -106,7 +106,7 @@ class Upright:
     def transition(self, th1, th2, h):
         """Ad, Bd (lists, 4x4 and 4x1) and what J needs: (Ah1, Ah3), the rows 1 and 3 of A h, and
         (dAh1, dAh3, dBh) per th: d(rows 1 and 3 of A h)/d th and d(h B[1], h B[3])/d th."""
-        # the values: the operations of pendubot_dynamics (PendubotParameters, mass_matrix, linearize) in their order
+        # the values: the operations of dynamics (PendubotParameters, mass_matrix, linearize) in their order
         m1, m2 = th1 * self.m1, th2 * self.m2
         beta1 = m1 * self.lc1_2 + m2 * self.l1_2 + self.I1
         beta2 = m2 * self.lc2_2 + self.I2
@@ -155,7 +155,7 @@ class Upright:
 
 def upright_transition(model, th1, th2, h):
     """(Ad, Bd) of the model linearized at the upright point with masses th1 m1, th2 m2, to 4th order in A h.
-    model: {name: value} of pendubot_dynamics.MODEL_PARAMETERS."""
+    model: {name: value} of dynamics.MODEL_PARAMETERS."""
     Ad, Bd, _, _ = Upright(model).transition(th1, th2, h)
     return Ad, Bd
 
@@ -220,7 +220,7 @@ def covariance_prediction(Ad, J, P, Qn, mass_walk):
 
 class AdaptiveKalmanFilter(kf.DiscreteKalmanFilter):
     """The linear filter's measurement update and bookkeeping on the six states z, with the time update above.
-    model: the model's parameters {name: value} (pendubot_dynamics.MODEL_PARAMETERS); z0: the initial estimate
+    model: the model's parameters {name: value} (dynamics.MODEL_PARAMETERS); z0: the initial estimate
     [x0, th1_0, th2_0]; Qn, P0: 4x4 for x; mass_std: prior standard deviation of th1, th2; mass_walk: their
     random-walk variance per step; mass_range: th1, th2 are kept within 1 -+ mass_range;
     num: None (floats, in the FMU) or numpy (arrays of runs, in the batch engine)."""

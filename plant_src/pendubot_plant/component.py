@@ -1,8 +1,8 @@
-"""The PendubotPlant component: the nonlinear model (pendubot_dynamics), RK4 substeps, the torque held over a step."""
+"""The PendubotPlant component: the nonlinear model (dynamics), RK4 substeps, the torque held over a step."""
 import math
 
-from .component import Component, integer, number_list, real
-from . import pendubot_dynamics as dyn
+from ...fmu_runtime.component import Component, integer, number_list, real
+from .. import dynamics as dyn
 
 STATE_NAMES = ("q1", "q2", "qd1", "qd2")
 INITIAL = tuple(f"{name}_0" for name in STATE_NAMES)

@@ -16,7 +16,7 @@ covariance(form) gives the error covariance of that estimate: P(k|k) or P(k|k-1)
 """
 import math
 
-from .pendubot_sums import dot, is_positive_definite  # noqa: F401 (is_positive_definite: also for users)
+from .sums import dot, is_positive_definite  # noqa: F401 (is_positive_definite: also for users)
 
 MEASURED = (0, 2, 1, 3)   # the state index of y1 .. y4: q1, q2 (the paper's two sensors), then qd1, qd2
 SENSOR_COUNTS = (2, 4)    # angles only, or angles and velocities

@@ -1,11 +1,11 @@
-"""The KalmanEstimator component: the discrete linear Kalman filter at the upright point (pendubot_kalman). The
-inputs, outputs and the parameters it shares with the other estimators are in pendubot_estimator_slave."""
+"""The KalmanEstimator component: the discrete linear Kalman filter at the upright point (kalman). The
+inputs, outputs and the parameters it shares with the other estimators are in estimator."""
 import math
 
-from .component import integer, real
-from .pendubot_estimator_slave import Estimator, estimator_variables, matrix_names, noise_matrices, padded
-from . import pendubot_kalman as kf
-from . import pendubot_kalman_defaults as defaults
+from ...fmu_runtime.component import integer, real
+from ..common.estimator import Estimator, estimator_variables, matrix_names, noise_matrices, padded
+from ..common import kalman as kf
+from ..common import kalman_defaults as defaults
 
 
 class KalmanEstimator(Estimator):

@@ -1,10 +1,10 @@
 """The Supervisor component: passes on the swing-up torque or the balancing torque, switching with hysteresis from
-the state (pendubot_modes); the mode, the number of switches and the time of the last switch are outputs."""
+the state (modes); the mode, the number of switches and the time of the last switch are outputs."""
 import math
 
-from .component import Component, integer, real, select
-from . import pendubot_modes as modes
-from .pendubot_lqr import STATE_INPUTS
+from ...fmu_runtime.component import Component, integer, real, select
+from . import modes
+from ..common.lqr import STATE_INPUTS
 
 TORQUES = (("tau_swing_up", "torque of the swing-up controller"), ("tau_balance", "torque of the balancing controller"))
 STATE_NAMES = tuple(n for n, _, _ in STATE_INPUTS)

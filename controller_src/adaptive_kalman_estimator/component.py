@@ -1,14 +1,14 @@
 """The AdaptiveKalmanEstimator component: the Kalman filter at the upright point that also estimates the link masses
-(pendubot_adaptive_kalman). A drop-in for KalmanEstimator: the same inputs and outputs, Qn, Rn, P0, initial estimate,
-form and sensors (pendubot_estimator_slave), plus the mass estimates m1_est, m2_est; in place of Ad, Bd, M and the
+(adaptive_kalman). A drop-in for KalmanEstimator: the same inputs and outputs, Qn, Rn, P0, initial estimate,
+form and sensors (estimator), plus the mass estimates m1_est, m2_est; in place of Ad, Bd, M and the
 operating point it has the model's physical parameters and the masses' prior."""
 import math
 
-from .component import real
-from .pendubot_estimator_slave import INPUTS, Estimator, estimator_variables, noise_matrices
-from . import pendubot_adaptive_kalman as akf
-from . import pendubot_dynamics as dyn
-from . import pendubot_kalman_defaults as defaults
+from ...fmu_runtime.component import real
+from ..common.estimator import INPUTS, Estimator, estimator_variables, noise_matrices
+from . import adaptive_kalman as akf
+from ...plant_src import dynamics as dyn
+from ..common import kalman_defaults as defaults
 
 MASSES = ("m1_est", "m2_est")
 

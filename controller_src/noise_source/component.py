@@ -1,6 +1,6 @@
-"""The NoiseSource component: y_i = u_i + v_i, v_i ~ N(0, variance_i), one new sample per step (pendubot_noise)."""
-from .component import Component, integer, is_number, number_list, real
-from . import pendubot_noise as noise
+"""The NoiseSource component: y_i = u_i + v_i, v_i ~ N(0, variance_i), one new sample per step (noise)."""
+from ...fmu_runtime.component import Component, integer, is_number, number_list, real
+from . import noise
 
 CHANNELS = 4
 INPUTS = tuple(f"u{i}" for i in range(1, CHANNELS + 1))

@@ -1,8 +1,8 @@
-"""The LqrGain component: tau = -K (x - x_op), saturated; direct feedthrough (pendubot_lqr)."""
+"""The LqrGain component: tau = -K (x - x_op), saturated; direct feedthrough (lqr)."""
 import math
 
-from .component import Component, integer, real
-from . import pendubot_lqr as lqr
+from ...fmu_runtime.component import Component, integer, real
+from ..common import lqr
 
 INPUTS = tuple(name for name, _, _ in lqr.STATE_INPUTS)
 GAIN_UNITS = ("N.m/rad", "N.m.s/rad", "N.m/rad", "N.m.s/rad")

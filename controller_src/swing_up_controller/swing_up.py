@@ -22,8 +22,8 @@ along the orbit of that energy; a balancing controller catches it there (pendubo
 """
 import math
 
-from . import pendubot_dynamics as dyn
-from .pendubot_lqr import saturate, wrapped
+from ...plant_src import dynamics as dyn
+from ..common.lqr import saturate, wrapped
 
 GAIN_NAMES = ("kpos", "ke", "k", "kv", "v_max")
 DEFAULT_GAINS = (0.3, 1000.0, 2.0, 20.0, 30.0)   # from a search over 144 gain sets (docs/design.md, "Swing-up")

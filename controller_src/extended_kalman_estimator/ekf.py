@@ -1,9 +1,9 @@
 """Extended Kalman filter for the Pendubot. Standard library only (runs in the ExtendedKalmanEstimator FMU).
 
-The nonlinear model of the plant (pendubot_dynamics: the plant's own equations) predicts, and its analytic Jacobian
+The nonlinear model of the plant (dynamics: the plant's own equations) predicts, and its analytic Jacobian
 at each estimate linearizes. State x = [q1, qd1, q2, qd2] in absolute angles (the paper's order); y = [q1, q2] or,
 with velocity sensors, [q1, q2, qd1, qd2]. At communication point k, with the step h and the torque u_k held over it:
-    measurement update (uses y_k): as the linear filter (pendubot_kalman) with its time-varying gain:
+    measurement update (uses y_k): as the linear filter (kalman) with its time-varying gain:
         M_k = P C' (C P C' + Rn)^-1,  x(k|k) = x(k|k-1) + M_k (y_k - C x(k|k-1)),  P(k|k) in Joseph form
     time update (uses u_k):  x(k+1|k) = x(k|k) carried over h by `substeps` RK4 steps of the nonlinear model,
         P(k+1|k) = F P(k|k) F' + Qn,  F = I + A h + (A h)^2/2 + (A h)^3/6 + (A h)^4/24,
@@ -13,8 +13,8 @@ Near the upright point, at rest, this is the linear filter with the time-varying
 """
 import math
 
-from . import pendubot_dynamics as dyn
-from . import pendubot_kalman as kf
+from ...plant_src import dynamics as dyn
+from ..common import kalman as kf
 
 
 def transition_matrix(A, h):
