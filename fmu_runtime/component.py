@@ -34,23 +34,87 @@ class Variable:
 
 
 def real(name, start, causality, text, unit=None, variability=None, depends_on=(), minimum=None, maximum=None):
+    """A Real variable of a component's VARIABLES.
+
+    Parameters
+    ----------
+    name : str
+        The variable's name in the model description.
+    start : float
+        Its start value, in its unit.
+    causality : str
+        "input", "output" or "parameter".
+    text : str
+        Its description.
+    unit : str, optional
+        Its unit as the model description writes it, e.g. "rad", "rad/s", "N.m", "s".
+    variability : str, optional
+        Parameters only: "tunable" (default) or "fixed".
+    depends_on : sequence of str
+        Outputs only: the inputs the output depends on directly (its direct feedthrough).
+    minimum, maximum : float, optional
+        Its range, in its unit; a value outside it is refused.
+
+    Returns
+    -------
+    Variable
+    """
     return Variable(name, "Real", float(start), causality, text, unit, variability, minimum, maximum, depends_on)
 
 
 def integer(name, start, causality, text, variability=None, minimum=None, maximum=None, depends_on=()):
+    """An Integer variable of a component's VARIABLES (a seed, a form, a number of substeps).
+
+    Parameters
+    ----------
+    name : str
+        The variable's name in the model description.
+    start : int
+        Its start value, in its unit.
+    causality : str
+        "input", "output" or "parameter".
+    text : str
+        Its description.
+    variability : str, optional
+        Parameters only: "tunable" (default) or "fixed".
+    minimum, maximum : int, optional
+        Its range; a value outside it is refused.
+    depends_on : sequence of str
+        Outputs only: the inputs the output depends on directly.
+
+    Returns
+    -------
+    Variable
+    """
     return Variable(name, "Integer", int(start), causality, text, None, variability, minimum, maximum, depends_on)
 
 
 def select(condition, if_true, if_false, num=None):
-    """if_true where condition holds, else if_false: a conditional expression on floats (num None), numpy.where on
-    arrays of runs."""
+    """if_true where condition holds, else if_false, on floats or on arrays of runs.
+
+    Parameters
+    ----------
+    condition : bool or numpy.ndarray
+        The condition, one per run on the batch engine.
+    if_true, if_false : float or numpy.ndarray
+        The two values.
+    num : module, optional
+        None (floats: a conditional expression) or numpy (numpy.where on arrays of runs); a component passes
+        self.num.
+
+    Returns
+    -------
+    float or numpy.ndarray
+    """
     if num is None:
         return if_true if condition else if_false
     return num.where(condition, if_true, if_false)
 
 
 class Component:
-    """The behaviour of one FMU. A subclass sets description and VARIABLES and overrides what it needs of:
+    """The behaviour of one FMU, run on floats (the FMU) or on numpy arrays of runs (the batch engine).
+
+    A subclass sets description and VARIABLES and overrides what it needs of:
 
     problems()          messages for invalid parameters (on floats only: the batch engine asks per run)
     start()             initialize the internal state from the parameters (exitInitializationMode)
@@ -61,6 +125,17 @@ class Component:
     changed()           a parameter or input was set (drop outputs computed from the old values)
     snapshot(), restore(snapshot)   what advance changes, to undo a refused step (the FMU)
     save(), load(state)             the internal state as JSON values, for the FMU state (the FMU)
+
+    Parameters
+    ----------
+    values : object
+        An object whose attributes are the parameters and inputs (read as self.v.<name>).
+    num : module, optional
+        None (floats and ints; the plain modules then use math) or numpy (arrays of runs).
+    clock : callable, optional
+        A function giving the current communication point [s] (None before initialization).
+    runs : int, optional
+        The number of runs, with num numpy.
     """
     description = ""
     author = "Pendubot LQG component set"
@@ -69,13 +144,11 @@ class Component:
     NONFINITE = "the state became non-finite; check the parameters and inputs"   # advance's refusal, in words
 
     def __init__(self, values, num=None, clock=None, runs=None):
-        """values: an object whose attributes are the parameters and inputs; num: None (floats) or numpy (arrays of
-        runs, `runs` of them); clock: a function giving the current communication point (None before
-        initialization)."""
         self.v, self.num, self.runs = values, num, runs
         self.trig = math if num is None else num
         self.clock = clock or (lambda: None)
         self.started = False
+        self._kept = {}   # values computed from the parameters and inputs (cached), dropped by changed()
 
     @classmethod
     def names(cls, causality):
@@ -91,28 +164,73 @@ class Component:
     def floats(self, names):
         return [getattr(self.v, name) for name in names]
 
+    def kept(self, key, compute):
+        """compute() for the current values, computed once until a value is set (changed())."""
+        if key not in self._kept:
+            self._kept[key] = compute()
+        return self._kept[key]
+
     def begin(self):
-        """Initialization with valid parameters."""
+        """Initialization with valid parameters: start(), then the component counts as started."""
         self.start()
         self.started = True
 
     # --- what a subclass provides ------------------------------------------------------------------------------
     def problems(self):
+        """Messages for invalid parameters, on floats only (the batch engine asks per run).
+
+        Returns
+        -------
+        list of str
+            One message per problem, naming the parameter and what to change; empty when they are valid.
+        """
         return []
 
     def start(self):
-        pass
+        """Initialize the internal state from the parameters (exitInitializationMode)."""
 
     def retune(self):
         self.changed()
 
     def changed(self):
-        pass
+        self._kept.clear()   # a subclass that keeps more drops it too, and calls this
 
     def output(self, name):
+        """The value of an output now (also before start(): what the start values give).
+
+        Parameters
+        ----------
+        name : str
+            The output's name.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The value in the output's unit (on the batch engine, one per run).
+
+        Raises
+        ------
+        NotImplementedError
+            The subclass does not provide it.
+        """
         raise NotImplementedError
 
     def advance(self, t, h):
+        """One communication step over [t, t + h].
+
+        Parameters
+        ----------
+        t : float
+            The communication point the step starts from [s].
+        h : float
+            The step [s].
+
+        Returns
+        -------
+        tuple
+            The values that must come out finite; else the step is refused (the FMU keeps its state, the batch
+            engine fails the run).
+        """
         return ()
 
     def snapshot(self):

@@ -134,6 +134,7 @@ class Estimator(Component):
         return (x[0] + q1_op, x[1], x[2] + q2_op, x[3], *x[4:])
 
     def changed(self):
+        super().changed()
         self._estimate = self._variances = None
 
     def estimate(self):

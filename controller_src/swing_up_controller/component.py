@@ -32,18 +32,9 @@ class SwingUpController(Component):
         *dyn.model_variables(real, prefix="model: "),
     )
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._p = None
-
-    def changed(self):
-        self._p = None
-
     @property
     def p(self):
-        if self._p is None:
-            self._p = dyn.parameters_of(self.v, self.num)
-        return self._p
+        return self.kept("p", lambda: dyn.parameters_of(self.v, self.num))
 
     def state(self):
         v = self.v

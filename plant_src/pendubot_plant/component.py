@@ -31,16 +31,12 @@ class PendubotPlant(Component):
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self.s, self._p = None, None
-
-    def changed(self):
-        self._p = None   # the parameters are read whenever they are used (energy at once, motion at doStep)
+        self.s = None
 
     @property
     def p(self):
-        if self._p is None:
-            self._p = dyn.parameters_of(self.v, self.num)
-        return self._p
+        """The model's parameters as they are now (energy uses them at once, the motion at doStep)."""
+        return self.kept("p", lambda: dyn.parameters_of(self.v, self.num))
 
     def state(self):
         """Until the state is initialized the outputs follow the initial-state parameters."""
