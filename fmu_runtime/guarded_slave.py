@@ -452,8 +452,20 @@ _SLAVES = {}   # component class -> its model class
 
 
 def slave_class(component):
-    """The pythonfmu model class of a Component, named as it is (the model identifier); made once per component, as
-    pythonfmu runs the FMU's entry module again on every instantiation."""
+    """The pythonfmu model class of a Component, named as it is (the model identifier).
+
+    Made once per component, as pythonfmu runs the FMU's entry module again on every instantiation.
+
+    Parameters
+    ----------
+    component : type
+        A subclass of Component (fmu_runtime/component.py).
+
+    Returns
+    -------
+    type
+        A subclass of ComponentSlave with the component's name, description, author and version.
+    """
     if component not in _SLAVES:
         _SLAVES[component] = type(component.__name__, (ComponentSlave,), {
             "component": component, "description": component.description, "author": component.author,

@@ -20,8 +20,20 @@ LIST_HEADER = ("# the shipped scenarios and sweeps: run one by the name shown or
 
 
 def resolve(path, kind=SCENARIO):
-    """The file `path` names: itself if it is a file, else the shipped scenario (kind SCENARIO) or sweep (kind SWEEP)
-    of that name, else Path(path) unchanged."""
+    """The file a scenario's or sweep's name stands for.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A file, or a shipped file's name as `pendubot list` prints it or a short one ("lqg", "lqg.toml").
+    kind : str
+        SCENARIO or SWEEP: which shipped files to look among.
+
+    Returns
+    -------
+    pathlib.Path
+        path itself if it is a file (or absolute), else the shipped file of that name, else Path(path) unchanged.
+    """
     path = Path(path)
     if path.is_file() or path.is_absolute():
         return path

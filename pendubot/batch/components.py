@@ -82,8 +82,20 @@ NOISE_CHANNELS = 4
 
 
 class BatchComponent:
-    """One FMU's component across `runs` runs: its values (the model description's starts where a run sets none)
-    and its behaviour, the component's own."""
+    """One FMU's component across `runs` runs: its values and its behaviour, the component's own.
+
+    Its values are the model description's starts where a run sets none; each value that differs between runs is
+    a numpy array of one value per run.
+
+    Parameters
+    ----------
+    instance : Instance
+        The master's instance of the FMU (its model description names the component class).
+    runs : int
+        The number of runs.
+    draws : int
+        Noise draws per run (a noise source's generator): the steps plus one.
+    """
 
     def __init__(self, instance, runs, draws):
         self.instance, self.runs = instance, runs

@@ -19,8 +19,24 @@ from pendubot.fmi import values as fmi_values
 
 
 class BatchMaster(Master):
+    """The master over arrays of runs: many runs of one scenario in lockstep on the FMUs' component classes.
+
+    The module's text says what it shares with Master and how a run the FMUs would refuse is marked failed.
+
+    Parameters
+    ----------
+    scenarios : list of Scenario
+        One per run, all of the first one's structure (checked by Master on the first), in the sampled-data mode.
+
+    Raises
+    ------
+    ScenarioError
+        The first scenario does not fit its FMUs (as for Master).
+    UsageError
+        The scenario's mode is not sampled-data (the batch engine runs that mode only).
+    """
+
     def __init__(self, scenarios):
-        """scenarios: one per run, all of the first one's structure (checked by Master on the first)."""
         super().__init__(scenarios[0], warn=lambda message: None)
         if not isinstance(self.algorithm, SampledData):   # as pendubot.batch.support.unsupported says
             raise UsageError(f"mode {self.scenario.mode!r}: the batch engine runs the sampled-data mode only")

@@ -43,34 +43,65 @@ def all_at_once(master):
 
 
 class Algorithm:
-    """Base of a co-simulation algorithm (see the module's text for when the master calls each method). A method
-    may exchange values (in_dependency_order, all_at_once, or its own use of master.read_outputs and
-    master.write_inputs), read master.time, master.step_index and master.scenario, and call the FMUs through the
-    master (master.call, master.set_value, master.get_value) so that an error names the FMU, the call and the time.
-    It must not step the FMUs nor change master.time: the master does."""
+    """Base of a co-simulation algorithm: its four methods do nothing; a subclass overrides what it needs.
+
+    The module's text says when the master calls each method. A method may exchange values (in_dependency_order,
+    all_at_once, or its own use of master.read_outputs and master.write_inputs), read master.time, master.step_index
+    and master.scenario, and call the FMUs through the master (master.call, master.set_value, master.get_value) so
+    that an error names the FMU, the call and the time. It must not step the FMUs nor change master.time: the master
+    does."""
 
     name = "custom"
 
     def initialize(self, master):
-        """In initialization mode, before exitInitializationMode."""
+        """In initialization mode, after the scenario's values are set, before exitInitializationMode.
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        """
 
     def at_point(self, master, k):
-        """Communication point k (0 <= k < steps), before the FMUs step from it."""
+        """At communication point k, after the manipulators' before_exchange, before the FMUs step from it.
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        k : int
+            The point's index, 0 <= k < steps; master.time is t_k = t0 + k h [s].
+        """
 
     def after_steps(self, master, k):
-        """After every FMU stepped over [t_k, t_k + h]."""
+        """After every FMU stepped over [t_k, t_k + h]; master.time is still t_k.
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        k : int
+            The index of the point the FMUs stepped from, 0 <= k < steps.
+        """
 
     def at_end(self, master):
-        """The point after the last step."""
+        """At the point after the last step (time t0 + steps h), before the observers see it.
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        """
 
     def __repr__(self):
         return f"{type(self).__name__}()"
 
 
 class SampledData(Algorithm):
-    """Mode "sampled-data": at every point, t_k and the end point alike, the exchange in dependency order, so a
-    chain of direct-feedthrough FMUs acts within the same instant and a value is held over the step; no delay is
-    added. Initialization mode gets the same exchange."""
+    """Mode "sampled-data": at every point the exchange in dependency order, so no delay is added.
+
+    At t_k and the end point alike, so a chain of direct-feedthrough FMUs acts within the same instant and a value
+    is held over the step; no delay is added. Initialization mode gets the same exchange."""
 
     name = "sampled-data"
 
@@ -85,8 +116,9 @@ class SampledData(Algorithm):
 
 
 class Jacobi(Algorithm):
-    """Mode "jacobi", libcosim's fixed-step algorithm: every FMU steps, then all values are exchanged at once (one
-    step of delay per connection). The exchange in initialization mode propagates start values in dependency
+    """Mode "jacobi", libcosim's fixed-step algorithm: every FMU steps, then all values are exchanged at once.
+
+    One step of delay per connection. The exchange in initialization mode propagates start values in dependency
     order; the first exchange after exitInitializationMode (at point 0) is a Jacobi one, so what an FMU uses over
     [t0, t0 + h] is what its sources output right after initialization. The exchange after the steps from t_k
     runs with master.time = t_k (a manipulator's transform sees that time) and gives the values of point k + 1;
@@ -110,7 +142,23 @@ ALGORITHMS = {algorithm.name: algorithm for algorithm in (SampledData, Jacobi)} 
 
 
 def algorithm_for(mode):
-    """A new algorithm object for the mode name of a scenario ("sampled-data", "jacobi")."""
+    """A new algorithm object for the mode name of a scenario.
+
+    Parameters
+    ----------
+    mode : str
+        The name, as experiment.mode writes it: "sampled-data" or "jacobi".
+
+    Returns
+    -------
+    Algorithm
+        A new SampledData or Jacobi object.
+
+    Raises
+    ------
+    UnknownName
+        The mode is not known (a UsageError; the message lists the names).
+    """
     try:
         return ALGORITHMS[mode]()
     except (KeyError, TypeError):

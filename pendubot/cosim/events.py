@@ -3,8 +3,23 @@ from pendubot.cosim.observers import Manipulator
 
 
 class TimedEvents(Manipulator):
-    """Manipulator for [[events]]: set a parameter/input at at_s (value), or offset a connected input (add)
-    from at_s until until_s (default: one step)."""
+    """Manipulator for [[events]]: sets a parameter or input, or offsets a connected input, at given times.
+
+    An event with `value` sets its variable at at_s; one with `add` offsets a connected input from at_s until
+    until_s (default: one step).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose events (scenario.events) to apply, at its step scenario.step_s [s].
+    master_instances : dict
+        {name: Instance} of the master (Master.instances), to check the events' variables against.
+
+    Raises
+    ------
+    ScenarioError
+        An event names a variable its FMU does not have.
+    """
 
     def __init__(self, scenario, master_instances):
         self.events = scenario.events

@@ -39,9 +39,33 @@ class SimulationError(FmuError):
 
 
 class Master:
-    """Plans and runs one scenario. algorithm: an object with the methods of pendubot.cosim.algorithms.Algorithm
-    (default: the one scenario.mode names); observers and manipulators: objects with the methods of
-    pendubot.cosim.observers.Observer and Manipulator (derived from them or not), called in the order given."""
+    """Plans and runs one scenario: checks it against its FMUs, plans the exchange, makes the FMI calls.
+
+    Made, it has checked the scenario and loaded its FMUs; `run` runs the experiment.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The checked scenario, with its designed values (Scenario.with_designed).
+    observers : sequence of Observer
+        Objects with the methods of pendubot.cosim.observers.Observer (derived from it or not), called in the
+        order given at every communication point.
+    manipulators : sequence of Manipulator
+        Objects with the methods of pendubot.cosim.observers.Manipulator (derived from it or not), applied in the
+        order given.
+    warn : callable
+        Called with one line for each warning of the checks.
+    algorithm : Algorithm, optional
+        An object with the methods of pendubot.cosim.algorithms.Algorithm; None: the one scenario.mode names.
+
+    Raises
+    ------
+    ScenarioError
+        The scenario does not fit its FMUs (a file that is no co-simulation FMU, an unknown variable, a value
+        outside its range, a wrong connection, an algebraic loop, a step the FMU does not take).
+    UsageError
+        `algorithm` is a class or lacks a method of Algorithm, or scenario.mode names no known algorithm.
+    """
 
     def __init__(self, scenario, observers=(), manipulators=(), warn=print, algorithm=None):
         self.scenario = scenario
@@ -180,7 +204,13 @@ class Master:
 
     # --- running -------------------------------------------------------------------------------------------------
     def run(self):
-        """Run the whole experiment; observers see every point. Always frees the FMUs."""
+        """Run the whole experiment; observers see every point. Always frees the FMUs.
+
+        Raises
+        ------
+        SimulationError
+            An FMU call returned fmi2Error or worse: names the FMU, the call, the time and the FMU's log.
+        """
         sc = self.scenario
         completed = False
         try:
@@ -265,15 +295,38 @@ class Master:
         self.call(inst, _label("set", variables), fmi_values.set_values, inst.slave, variables, values)
 
     def read_outputs(self, inst):
-        """Read inst's outputs of the exchange plan (those connected or recorded) into self.values."""
+        """Read inst's outputs of the exchange plan (those connected or recorded) into self.values.
+
+        Parameters
+        ----------
+        inst : Instance
+            One of the master's instances (self.instances).
+
+        Raises
+        ------
+        SimulationError
+            The FMU refused the call.
+        """
         variables = self.reads[inst.name]
         if variables:
             for key, value in zip(self.read_keys[inst.name], self.get_values(inst, variables)):
                 self.values[key] = value
 
     def write_inputs(self, inst, links):
-        """Set inst's inputs of links (self.early[inst.name] and/or self.late[inst.name]: (source key, input)
-        pairs) from self.values, through the manipulators' transform."""
+        """Set inst's inputs of links from self.values, through the manipulators' transform.
+
+        Parameters
+        ----------
+        inst : Instance
+            One of the master's instances (self.instances).
+        links : list of tuple
+            (source key, input variable) pairs: self.early[inst.name] and/or self.late[inst.name].
+
+        Raises
+        ------
+        SimulationError
+            The FMU refused the call.
+        """
         if links:
             targets = [dv for _, dv in links]
             if self.manipulators:
@@ -283,7 +336,25 @@ class Master:
             self.set_values(inst, targets, values)
 
     def value(self, inst, var):
-        """Current value of a variable: outputs from this point's exchange, others read from the FMU."""
+        """Current value of a variable: outputs from this point's exchange, others read from the FMU.
+
+        Parameters
+        ----------
+        inst : Instance
+            One of the master's instances, e.g. master.instances["lqr"].
+        var : ScalarVariable
+            One of its variables, e.g. inst.variables["tau"].
+
+        Returns
+        -------
+        float or int
+            The value, in the variable's unit.
+
+        Raises
+        ------
+        SimulationError
+            The FMU refused the call.
+        """
         cached = self.values.get((inst.name, var.name))
         return cached if cached is not None and var.causality == "output" else self.get_value(inst, var)
 

@@ -20,16 +20,38 @@ class Observer:
     "failed"; a KeyboardInterrupt makes it "interrupted")."""
 
     def on_start(self, master):
-        """Once, after exitInitializationMode of every FMU and before the first point (master.time = t0)."""
+        """Once, after exitInitializationMode of every FMU and before the first point (master.time = t0).
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        """
 
     def on_step(self, master, k, t):
-        """At point k (0 <= k <= steps) at time t = t0 + k h, once the point's values are exchanged and before the
-        FMUs step from it; k = steps is the point after the last step."""
+        """At every communication point, once its values are exchanged and before the FMUs step from it.
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        k : int
+            The point's index, 0 <= k <= steps; k = steps is the point after the last step.
+        t : float
+            The point's time t0 + k h [s].
+        """
 
     def on_end(self, master):
-        """Once, when the run ends, whether it completed or stopped on an error (then after the error, before
-        the FMUs are freed: values may no longer be readable). An exception here is raised after a completed run;
-        after a failed one, the first error is the one raised."""
+        """Once, when the run ends, whether it completed or stopped on an error.
+
+        After an error it is called before the FMUs are freed: values may no longer be readable. An exception here
+        is raised after a completed run; after a failed one, the first error is the one raised.
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        """
 
 
 class Manipulator:
@@ -39,12 +61,37 @@ class Manipulator:
     change the values moving along connections in transform; it must not step the FMUs nor change master.time."""
 
     def before_exchange(self, master):
-        """At each point k < steps (master.time = t_k), before the algorithm's exchange of that point and before
-        the observers see it; not at the point after the last step (nothing steps after it)."""
+        """At each point k < steps, before the algorithm's exchange of that point and before the observers see it.
+
+        master.time is t_k; not called at the point after the last step (nothing steps after it).
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        """
 
     def transform(self, master, inst, var, value):
-        """The value that input var of instance inst gets from its connection (every exchange, also the one in
-        initialization mode), with master.time the time the exchange runs at (t0 in initialization mode; t_k for
-        the Jacobi exchange after the steps from t_k). Return value unchanged, or a new value: do not change value
-        in place (the batch engine shares one array of runs between inputs)."""
+        """The value that input var of instance inst gets from its connection.
+
+        Called at every exchange, also the one in initialization mode, with master.time the time the exchange runs
+        at (t0 in initialization mode; t_k for the Jacobi exchange after the steps from t_k).
+
+        Parameters
+        ----------
+        master : Master
+            The master running the scenario.
+        inst : Instance
+            The instance whose input is set.
+        var : ScalarVariable
+            The input.
+        value : float, int or numpy.ndarray
+            The value its source gave (on the batch engine: an array of runs).
+
+        Returns
+        -------
+        float, int or numpy.ndarray
+            value unchanged, or a new value: do not change value in place (the batch engine shares one array of
+            runs between inputs).
+        """
         return value

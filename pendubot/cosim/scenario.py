@@ -63,8 +63,37 @@ class Event:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A checked scenario. Not changed after it is made: `replace(scenario, mode=...)` (dataclasses) and
-    `with_designed` return new ones."""
+    """A checked scenario, as load_scenario makes it.
+
+    Not changed after it is made: `replace(scenario, mode=...)` (dataclasses) and `with_designed` return new ones.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The scenario file.
+    title : str
+        Its title.
+    start_s, stop_s, step_s : float
+        The experiment's start, stop and communication step, in seconds.
+    mode : str
+        The co-simulation mode: "sampled-data" or "jacobi".
+    components : dict
+        {instance name: Component}: each one's FMU and values.
+    connections : list of Connection
+        The wiring, source output to target input.
+    record : list
+        The variables recorded ("instance.variable"); empty: every output.
+    design : dict
+        The [design] block as written.
+    events : list of Event
+        The [[events]].
+    metrics : dict
+        The [metrics] block: which instances the metrics read.
+    file : TomlFile
+        The file it was read from, for the line of a key in error messages.
+    designed : dict
+        {component: {parameter: value}} added from [design]; None until with_designed.
+    """
     path: Path
     title: str
     start_s: float
@@ -104,8 +133,27 @@ class Scenario:
 
 
 def load_scenario(path, overrides=None):
-    """Parse and check a scenario file. overrides: {"inst.var": value} applied over [components.*.values], and
-    {"experiment.key": value} over [experiment] (start_s, stop_s, step_s, mode)."""
+    """Parse and check a scenario file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The scenario file, or a shipped scenario's name (pendubot.shipped.resolve).
+    overrides : dict, optional
+        {"inst.var": value} applied over [components.*.values], and {"experiment.key": value} over [experiment]
+        (start_s, stop_s, step_s, mode).
+
+    Returns
+    -------
+    Scenario
+        The checked scenario (its [design] not yet computed: Scenario.with_designed).
+
+    Raises
+    ------
+    ScenarioError
+        A missing file, invalid TOML, or any mistake in it (an unknown key, component or variable, a wrong
+        type, a connection that does not fit), with the file, the line and what to change.
+    """
     file = TomlFile.read(resolve(path), ScenarioError, "`pendubot list` shows the shipped scenarios")
     return scenario_from_file(file, overrides)
 

@@ -24,6 +24,26 @@ from pendubot.fmi.instance import FmuInstance, Status
 
 
 class FmuHarness:
+    """One instance of an FMI 2.0 co-simulation FMU, set and read by name, stepped with time from a counter.
+
+    Use it as a context manager (or call close): it frees the instance and removes the folder it extracted.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The FMU file (.fmu).
+    instance_name : str, optional
+        The instance's name (default: the file's stem, e.g. "LqrGain").
+    unzip_dir : str or pathlib.Path, optional
+        A folder to extract the FMU to, or one this FMU was already extracted to (reused, not extracted again);
+        default: a temporary folder of its own, removed by close.
+
+    Raises
+    ------
+    UsageError
+        unzip_dir holds another FMU (another guid).
+    """
+
     def __init__(self, path, instance_name=None, unzip_dir=None):
         self.path = Path(path)
         self.instance = FmuInstance(self.path, instance_name or self.path.stem)
@@ -71,8 +91,30 @@ class FmuHarness:
         return self.instance.status(function, *args)
 
     def initialize(self, start_time=0.0, stop_time=None, **values):
-        """setupExperiment, enterInitializationMode, set values by name, exitInitializationMode; returns the worst
-        status (3, fmi2Error, for invalid parameters: the messages name them)."""
+        """setupExperiment, enterInitializationMode, set values by name, exitInitializationMode.
+
+        Parameters
+        ----------
+        start_time : float
+            The experiment's start time [s].
+        stop_time : float, optional
+            Its stop time [s]; None: not given to the FMU.
+        **values : float or int
+            Parameters and start values by variable name, in the variables' units (e.g. K1=-60.0).
+
+        Returns
+        -------
+        int
+            The worst FMI status of the calls: 0 fmi2OK ... 3 fmi2Error (e.g. for invalid parameters: the
+            messages name them), 4 fmi2Fatal.
+
+        Raises
+        ------
+        UnknownName
+            A name is not a variable of the FMU (a UsageError).
+        FmuError
+            The instance failed with fmi2Fatal earlier: calling it again could crash the process.
+        """
         self.start_time = start_time
         status = max(self._call(self.fmu.setupExperiment, None, start_time, stop_time),
                      self._call(self.fmu.enterInitializationMode), self.set(**values))
@@ -80,6 +122,18 @@ class FmuHarness:
         return max(status, self._call(self.fmu.exitInitializationMode))
 
     def terminate(self):
+        """fmi2Terminate.
+
+        Returns
+        -------
+        int
+            The FMI status code (0 fmi2OK ... 4 fmi2Fatal).
+
+        Raises
+        ------
+        FmuError
+            The instance failed with fmi2Fatal earlier: calling it again could crash the process.
+        """
         self.instance.terminated = True
         return self._call(self.fmu.terminate)
 
@@ -95,19 +149,71 @@ class FmuHarness:
                            "and calling it could crash the process")
 
     def set(self, **values):
-        """Set by name; returns the worst status (fmi2Error for a value the FMU refuses)."""
+        """Set variables by name.
+
+        Parameters
+        ----------
+        **values : float or int
+            Values by variable name, in the variables' units (e.g. q1=1.58 [rad]).
+
+        Returns
+        -------
+        int
+            The worst FMI status of the calls (3, fmi2Error, for a value the FMU refuses; the messages say why).
+
+        Raises
+        ------
+        UnknownName
+            A name is not a variable of the FMU (a UsageError).
+        FmuError
+            The instance failed with fmi2Fatal earlier: calling it again could crash the process.
+        """
         variables = [self.variable(name) for name in values]
         return max([self._call(fmi_values.set_values, self.fmu, [v], [x]) for v, x in zip(variables, values.values())],
                    default=Status.OK)
 
     def get(self, *names):
-        """One value for one name, a list for several."""
+        """Read variables by name.
+
+        Parameters
+        ----------
+        *names : str
+            Variable names, e.g. "tau".
+
+        Returns
+        -------
+        float, int or list
+            One value for one name, a list for several, in the variables' units.
+
+        Raises
+        ------
+        UnknownName
+            A name is not a variable of the FMU (a UsageError).
+        FmuError
+            The instance failed with fmi2Fatal earlier: calling it again could crash the process.
+        """
         self._check_alive()
         values = [fmi_values.get_values(self.fmu, [self.variable(name)])[0] for name in names]
         return values[0] if len(values) == 1 else values
 
     def step(self, step_size):
-        """doStep from the current communication point; returns True if the FMU returned fmi2OK."""
+        """doStep from the current communication point; the time advances only when the FMU accepts the step.
+
+        Parameters
+        ----------
+        step_size : float
+            The communication step [s]; the harness keeps the first one it is given.
+
+        Returns
+        -------
+        bool
+            True if the FMU returned fmi2OK (the status is in last_status).
+
+        Raises
+        ------
+        UsageError
+            step_size differs from the first step size (use do_step for others).
+        """
         if self.step_size is None:
             self.step_size = step_size
         elif not math.isclose(step_size, self.step_size, rel_tol=0, abs_tol=1e-15):
@@ -118,15 +224,40 @@ class FmuHarness:
         return self.last_status == Status.OK
 
     def do_step(self, current_time, step_size):
-        """Raw doStep returning the FMI status code (no exception on non-OK)."""
+        """Raw doStep returning the FMI status code (no exception on non-OK); the harness's time is left as it is.
+
+        Parameters
+        ----------
+        current_time : float
+            The communication point to step from [s].
+        step_size : float
+            The step [s].
+
+        Returns
+        -------
+        int
+            The FMI status code (0 fmi2OK ... 3 fmi2Error; 4 fmi2Fatal, also without a call after an earlier
+            fmi2Fatal).
+        """
         if self.fatal:
             return Status.FATAL  # without calling the destroyed instance
         return self.instance.status(self.fmu.fmi2DoStep, self.fmu.component, current_time, step_size, True)
 
     def errors(self):
+        """The texts of the FMU's log messages of status error, fatal or discard, oldest first.
+
+        Returns
+        -------
+        list of str
+        """
         return self.instance.errors()
 
     def close(self):
+        """Terminate (when initialized) and free the instance, and remove the folder it was extracted to.
+
+        Idempotent. After fmi2Fatal the instance is not called (it is leaked) and its folder is removed by a later
+        process.
+        """
         if self._freed:
             return
         self._freed = True

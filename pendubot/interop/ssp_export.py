@@ -34,13 +34,38 @@ from pendubot.interop.ssp_format import (CONNECTOR_KINDS, CONNECTOR_TYPES, FMU_T
 
 
 def export_ssp(scenario_path, out_file, overrides=None, warn=print):
-    """Write scenario_path (a scenario file or a loaded Scenario) as an SSP 1.0 archive out_file; return its Path.
+    """Write a scenario as an SSP 1.0 archive.
 
     The scenario's [design] is resolved first (pendubot.design.block), so the designed K, Ad, Bd, Qn, Rn,
-    M, P0 are bound like any other value. Every mistake (a misspelt or non-settable value, a type mismatch, a
-    step that is not a whole number of nanoseconds, [[events]]) raises ScenarioError naming the file, the
-    component, the variable and what to change; the archive is validated (validate_ssp) before it replaces
-    out_file."""
+    M, P0 are bound like any other value. The archive is validated (validate_ssp) before it replaces out_file.
+
+    Parameters
+    ----------
+    scenario_path : str, pathlib.Path or Scenario
+        A scenario file (or a shipped scenario's name), or a loaded Scenario.
+    out_file : str or pathlib.Path
+        The .ssp file to write (its folder is created if needed).
+    overrides : dict, optional
+        {"instance.variable": value} and {"experiment.key": value} over the file's values, as load_scenario
+        takes them; used only when scenario_path is a file.
+    warn : callable
+        Called with one line for each warning.
+
+    Returns
+    -------
+    pathlib.Path
+        The archive written.
+
+    Raises
+    ------
+    ScenarioError
+        Every mistake (a misspelt or non-settable value, a type mismatch, a step that is not a whole number of
+        nanoseconds, [[events]]), naming the file, the component, the variable and what to change.
+    UsageError
+        out_file is a folder.
+    EnvironmentFault
+        The archive's folder cannot be created or written.
+    """
     from pendubot.design.block import designed_values
 
     out = file_to_write(out_file, ".ssp file", "scenario.ssp", "-o")   # first: nothing is designed for a bad path

@@ -30,20 +30,42 @@ COMPONENT_METRICS = ("plant", "estimate", "measured", "supervisor")   # [metrics
 def import_ssp(ssp_file, extract_dir=None, warn=print, limits=None, overrides=None):
     """Read an .ssp archive into a Scenario that run_scenario runs (FMUs from the archive's resources/).
 
-    extract_dir: where the FMUs are written (default: a temporary folder removed when Python exits; a folder made
-    here is removed again if the import fails). limits: ssp_archive.ArchiveLimits (default: 1 GiB in all, a
-    ratio of 200 for members of 1 MiB or more). overrides: {"inst.var": value} over the bound values, as
-    load_scenario takes them (`--set`; inst is the instance name in the run).
     Values come from the components' parameter bindings (inline or .ssv files; in order, later bindings win, as
     SSP says; libcosim applies only the first, so more than one gives a warning); the step from the OSP
     FixedStepAlgorithm annotation; title, mode, record and metrics from our org.pendubot.scenario annotation when
     present (else: the system's name, sampled-data, every output, none).
     A component name that is not an instance name of a run (letters, digits, '_', not starting with a digit;
     SSP allows any, e.g. 'ctl.lqr' or 'my plant') runs under a legal one ('ctl_lqr', 'my_plant'), with a warning.
-    What the runner cannot express is refused with ScenarioError: nested systems, signal dictionaries,
-    connections to system connectors, transformations, parameter mappings. Every mistake in the archive raises
-    ScenarioError (ssp_archive.ArchiveError for its paths, links, sizes), one line naming the archive and the
-    member; a fault of the machine (a full disk) raises EnvironmentFault."""
+
+    Parameters
+    ----------
+    ssp_file : str or pathlib.Path
+        The .ssp archive.
+    extract_dir : str or pathlib.Path, optional
+        Where the FMUs are written (default: a temporary folder removed when Python exits; a folder made here is
+        removed again if the import fails).
+    warn : callable
+        Called with one line for each warning.
+    limits : ssp_archive.ArchiveLimits, optional
+        Size limits of the archive (default: 1 GiB in all, a ratio of 200 for members of 1 MiB or more).
+    overrides : dict, optional
+        {"inst.var": value} over the bound values, as load_scenario takes them (`--set`; inst is the instance
+        name in the run).
+
+    Returns
+    -------
+    Scenario
+        The checked scenario, its FMUs in extract_dir.
+
+    Raises
+    ------
+    ScenarioError
+        Every mistake in the archive (ssp_archive.ArchiveError for its paths, links, sizes), one line naming the
+        archive and the member; also what the runner cannot express: nested systems, signal dictionaries,
+        connections to system connectors, transformations, parameter mappings.
+    EnvironmentFault
+        A fault of the machine (a full disk).
+    """
     ssp_file = Path(ssp_file)
     folder = Path(extract_dir) if extract_dir is not None else None
     made = folder is None or not folder.exists()

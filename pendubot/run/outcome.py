@@ -16,6 +16,10 @@ from enum import Enum
 
 
 class Outcome(str, Enum):
+    """A run's one outcome; its value is the word reports use ("balanced", "fell", ...; the module's text).
+
+    Its `success` is True for balanced, swung up and balanced, and ran.
+    """
     BALANCED = "balanced"
     FELL = "fell"
     SWUNG_UP = "swung up and balanced"
@@ -30,7 +34,19 @@ class Outcome(str, Enum):
 
 
 def judge(status, metrics):
-    """The Outcome of a run from its status ("ok", "failed", "interrupted") and its metrics."""
+    """The Outcome of a run from its status and its metrics.
+
+    Parameters
+    ----------
+    status : str
+        The run's status: "ok", "failed" or "interrupted".
+    metrics : dict
+        Its metrics; "swung_up" (a swing-up run) or "balanced" (a balancing run) decide, else it ran.
+
+    Returns
+    -------
+    Outcome
+    """
     if status == "interrupted":
         return Outcome.INTERRUPTED
     if status != "ok":

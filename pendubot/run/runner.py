@@ -38,6 +38,33 @@ class Failure(str, Enum):
 
 @dataclass
 class RunResult:
+    """What one run of a scenario gave: its record, metrics, status and outcome (run_scenario returns it).
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The scenario as run (with its designed values, the metrics' variables recorded and the mode used).
+    time : numpy.ndarray
+        The communication points recorded [s].
+    signals : dict
+        {"instance.variable": numpy.ndarray} of the recorded values, one per point of `time`.
+    metrics : dict
+        The metrics of the run (pendubot.run.metrics), e.g. "rms_u" [N.m], "fell_at_s" [s].
+    status : str
+        "ok", "failed" or "interrupted".
+    error : str
+        Why the run failed ("" when it did not).
+    failure : Failure
+        The kind of failure (Failure.NONE when the run finished).
+    wall_s : float
+        Wall time of the run's loop, in seconds.
+    files : list of pathlib.Path
+        The files written (none without an output folder).
+    outcome : Outcome
+        The run's one outcome (balanced, fell, ...).
+    outcome_text : str
+        The outcome as the summary line says it, e.g. "fell at t = 1.23 s", "failed: <why>".
+    """
     scenario: Scenario
     time: np.ndarray
     signals: dict
@@ -133,9 +160,53 @@ def with_metric_record(scenario):
 
 def run_scenario(scenario, out_dir=None, overrides=None, plot=False, progress=False, mode=None, warn=print,
                  deadline_s=None, observers=()):
-    """deadline_s: optional wall-time budget in seconds, counted from this call; a run still going then stops
-    at the next communication point with status "failed" and an error starting with "timeout".
-    observers: more observers of the master (on_start, on_step, on_end), called after the runner's own."""
+    """Run one scenario on its FMUs, compute its metrics and outcome, and write its files.
+
+    A run that fails (an FMU error, a timeout, an exception in an observer or manipulator) is not an exception:
+    the result says so (status "failed") and what was recorded up to then is kept and written.
+
+    Parameters
+    ----------
+    scenario : str, pathlib.Path or Scenario
+        A scenario file (a path, or a shipped scenario's name as `pendubot list` prints it), or a loaded Scenario.
+    out_dir : str or pathlib.Path, optional
+        Folder for timeseries.csv, metrics.json and the plots (created if needed); None writes nothing.
+    overrides : dict, optional
+        {"instance.variable": value} and {"experiment.key": value} set over the file's values (as --set does);
+        used only when `scenario` is a file.
+    plot : bool
+        Also write the plots (PNG) into `out_dir`.
+    progress : bool
+        Show a progress bar on stderr.
+    mode : str, optional
+        The co-simulation mode, "sampled-data" or "jacobi"; None: the scenario's.
+    warn : callable
+        Called with one line for each warning and for a run that did not end with status "ok".
+    deadline_s : float, optional
+        Wall-time budget in seconds, counted from this call; a run still going then stops at the next
+        communication point with status "failed" and an error starting with "timeout".
+    observers : sequence of Observer
+        More observers of the master (on_start, on_step, on_end), called after the runner's own.
+
+    Returns
+    -------
+    RunResult
+        The record, metrics, status and outcome of the run, and the files written.
+
+    Raises
+    ------
+    ScenarioError
+        A mistake in the scenario (its file, its values, its wiring, its FMUs, a [design] that cannot be computed).
+    UsageError
+        mode (or the scenario's experiment.mode) names no known co-simulation mode.
+    PendubotError
+        The run's record would not fit in memory (its steps times its recorded variables, 8 bytes each).
+    EnvironmentFault
+        The output folder cannot be created or written (also a file in its place), or writing the results
+        failed; then they are kept in a new folder of the temporary directory, which the message names.
+    KeyboardInterrupt
+        Ctrl-C (SIGINT) during the run; what was recorded is written first.
+    """
     started = _time.perf_counter()
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, overrides)

@@ -24,19 +24,47 @@ class InlineExecutor:
         return False
 
     def run(self, specs, fn=run_spec):
+        """Run every spec in this process, in order.
+
+        Parameters
+        ----------
+        specs : iterable of RunSpec
+            The runs (pendubot.sweep.expand).
+        fn : callable
+            fn(spec) -> row (a dict) for one run; default run_spec, one run on the FMUs. A function defined in the
+            caller's main module needs its `if __name__ == "__main__":` guard for worker processes.
+
+        Yields
+        ------
+        dict
+            One row per run, as runs finish (not in the order of specs); a run that failed is a row with its error.
+        """
         for spec in specs:
             yield fn(spec)
 
 
 class LocalPoolExecutor:
-    """A local process pool (concurrent.futures), one run per worker at a time. Workers start with 'forkserver'
-    (Linux) or 'spawn': never forked from a process that has loaded an FMU.
+    """A local process pool (concurrent.futures), one run per worker at a time.
+
+    Workers start with 'forkserver' (Linux) or 'spawn': never forked from a process that has loaded an FMU.
 
     A worker that dies (a crash in an FMU) breaks the pool: the runs it held are rerun one at a time in a fresh pool,
     and the one that kills its worker again is recorded as failed (error_kind "crash"). A run that gives no answer
     within its timeout plus a grace period (it hangs inside an FMU call, where the in-run deadline cannot act) has
     its worker killed and is recorded as failed (error_kind "timeout"). Every recycle_after runs per worker the pool
-    is drained and started afresh: loading and freeing FMUs leaks about 0.1 MB per run in the worker."""
+    is drained and started afresh: loading and freeing FMUs leaks about 0.1 MB per run in the worker.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes (default: one per core; at least 1).
+    start_method : str, optional
+        The multiprocessing start method (default: "forkserver" where there is one, else "spawn").
+    grace_s : float, optional
+        Seconds past a run's timeout before its worker is killed (default: max(10, timeout_s / 2)).
+    recycle_after : int
+        Runs per worker before the pool is started afresh (0: never).
+    """
 
     def __init__(self, workers=None, start_method=None, grace_s=None, recycle_after=200):
         self.workers = max(1, int(workers or os.cpu_count() or 1))
@@ -91,6 +119,27 @@ class LocalPoolExecutor:
         self.pool = None
 
     def run(self, specs, fn=run_spec):
+        """Run the specs on the pool, one run per worker at a time; a crash or a hang costs only its own run.
+
+        Parameters
+        ----------
+        specs : iterable of RunSpec
+            The runs (pendubot.sweep.expand).
+        fn : callable
+            fn(spec) -> row (a dict) for one run; default run_spec, one run on the FMUs. A function defined in the
+            caller's main module needs its `if __name__ == "__main__":` guard for worker processes.
+
+        Yields
+        ------
+        dict
+            One row per run, as runs finish (not in the order of specs); a run that failed is a row with its error.
+
+        Raises
+        ------
+        SweepError
+            fn is defined in the caller's main module and the workers cannot start (no `if __name__ ==
+            "__main__":` guard).
+        """
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
         pending, suspects, inflight = deque(specs), deque(), {}
@@ -165,10 +214,31 @@ CONNECT_TIMEOUT_S = 30.0   # a Dask scheduler that does not answer within this i
 
 
 class DaskExecutor:
-    """dask.distributed: address "local" starts a LocalCluster on this machine (processes, one thread each);
-    any other address is a running scheduler ("tcp://host:8786"). A worker that dies is retried by Dask on
-    another worker; one that kills workers repeatedly comes back as KilledWorker and is recorded as failed.
-    A run that hangs past its timeout plus a grace period is recorded as failed and given up."""
+    """Runs on dask.distributed: a LocalCluster on this machine, or a running scheduler.
+
+    Used as a context manager (`with DaskExecutor(...) as executor:`), which connects. A worker that dies is retried
+    by Dask on another worker; one that kills workers repeatedly comes back as KilledWorker and is recorded as
+    failed. A run that hangs past its timeout plus a grace period is recorded as failed and given up.
+
+    Parameters
+    ----------
+    address : str
+        "local": a LocalCluster of processes with one thread each; else a running scheduler ("tcp://host:8786").
+    workers : int, optional
+        Worker processes of a LocalCluster (default: one per core).
+    grace_s : float, optional
+        Grace period in seconds (default: max(10, timeout_s / 2)): a run without an answer after twice its
+        timeout plus this is given up.
+    connect_timeout_s : float
+        Seconds to wait for the scheduler's answer.
+
+    Raises
+    ------
+    SweepError
+        On entering: dask.distributed is not installed.
+    EnvironmentFault
+        On entering: the scheduler cannot be reached, or does not answer within connect_timeout_s.
+    """
 
     def __init__(self, address, workers=None, grace_s=None, connect_timeout_s=CONNECT_TIMEOUT_S):
         self.address, self.workers, self.grace_s = address, workers, grace_s
@@ -269,6 +339,27 @@ class DaskExecutor:
                                  "project's files (a checkout, or a shared file system for files outside it)")
 
     def run(self, specs, fn=run_spec):
+        """Submit the specs to the Dask workers, a window ahead of the free threads, after checking the workers.
+
+        Parameters
+        ----------
+        specs : iterable of RunSpec
+            The runs (pendubot.sweep.expand).
+        fn : callable
+            fn(spec) -> row (a dict) for one run; default run_spec, one run on the FMUs. A function defined in the
+            caller's main module needs its `if __name__ == "__main__":` guard for worker processes.
+
+        Yields
+        ------
+        dict
+            One row per run, as runs finish (not in the order of specs); a run that failed is a row with its error.
+
+        Raises
+        ------
+        SweepError
+            A worker cannot be checked, lacks this project, has another pendubot version or does not find a base
+            scenario.
+        """
         self.check_workers(specs)
         pending = deque(specs)
         window, looked = 2 * max(self.n_threads, 1), time.perf_counter()
@@ -306,6 +397,23 @@ class DaskExecutor:
 
 
 def make_executor(workers=None, dask=None, dask_timeout_s=CONNECT_TIMEOUT_S):
+    """The executor for run_sweep's workers= and dask= arguments.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Local worker processes (default: one per core); 0: every run in this process. With dask: the workers of a
+        LocalCluster.
+    dask : str, optional
+        A Dask scheduler's address, or "local" for a LocalCluster; None: no Dask.
+    dask_timeout_s : float
+        Seconds to wait for the Dask scheduler's answer.
+
+    Returns
+    -------
+    DaskExecutor, InlineExecutor or LocalPoolExecutor
+        The executor, not yet entered.
+    """
     if dask:
         return DaskExecutor(dask, workers, connect_timeout_s=dask_timeout_s)
     if workers is not None and int(workers) == 0:

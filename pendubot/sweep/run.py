@@ -49,6 +49,29 @@ def check_runs(sweep, specs):
 
 @dataclass
 class SweepResult:
+    """What run_sweep gives: the results table, the summary, the files and the counts of runs.
+
+    Attributes
+    ----------
+    sweep : Sweep
+        The loaded sweep file.
+    out_dir : pathlib.Path
+        The results folder.
+    table : pyarrow.Table
+        results.parquet: one row per run finished so far (this call and earlier ones).
+    runs_total : int
+        The runs the sweep lists.
+    runs_done_now : int
+        The runs run by this call.
+    runs_skipped : int
+        The runs already finished before it (resume=True).
+    summary : list
+        The summary rows (summary.csv, summary.json).
+    files : list of pathlib.Path
+        The files written: results.parquet, the summaries, the plots.
+    wall_s : float
+        Wall time of the call, in seconds.
+    """
     sweep: Sweep
     out_dir: Path
     table: object               # pyarrow.Table of results.parquet
@@ -121,14 +144,66 @@ def mark_verification_sample(sweep, specs, todo, engines, done=None):
 def run_sweep(sweep_path, out_dir=None, workers=None, dask=None, resume=False, timeseries=None, progress=True,
               plots=True, limit=None, log=print, executor=None, fn=run_spec, engine="auto", chunk_size=None,
               flags=None, dask_timeout_s=CONNECT_TIMEOUT_S):
-    """Run a sweep file. workers: local processes (default: one per core; 0: in this process); dask: a scheduler
-    address or "local" (dask_timeout_s: how long to wait for the scheduler's answer); resume: skip the runs already
-    recorded in out_dir/parts; limit: run at most this many runs now (the rest later with resume=True); engine:
-    "auto" (the batch engine where it runs the scenario exactly, else the FMUs), "batch" or "fmu"; chunk_size:
-    runs per batch-engine task. Returns a SweepResult; raises SweepError before anything runs, and after the sweep
-    if the verification sample found a difference; EnvironmentFault when the results folder cannot be written
-    (before any run) or writing fails (naming where the computed runs are). flags: how messages name the
-    arguments (pendubot.sweep.cli passes the command's flags; default: these keyword arguments)."""
+    """Run a sweep file: every run, one Parquet row each, then the summary, the verification and the plots.
+
+    A run that fails is a row with its error, not an exception. Ctrl-C stops the sweep and keeps every finished
+    run (KeyboardInterrupt is raised again); resume=True then runs the rest.
+
+    Parameters
+    ----------
+    sweep_path : str or pathlib.Path
+        The sweep file, or a shipped sweep's name (pendubot.shipped.resolve).
+    out_dir : str or pathlib.Path, optional
+        The results folder (default: results/sweeps/<name>/).
+    workers : int, optional
+        Local worker processes (default: one per core; 0: in this process); with dask="local", its workers.
+    dask : str, optional
+        A Dask scheduler's address ("tcp://host:8786") or "local" for a LocalCluster; None: a local pool.
+    resume : bool
+        Skip the runs already recorded in out_dir/parts (without it, a folder that holds results is refused).
+    timeseries : bool, optional
+        Also keep each run's time series (timeseries/<run_id>.parquet); None: as the sweep file says.
+    progress : bool
+        Show a progress bar on stderr.
+    plots : bool
+        Write the plots of the file's [[report.plots]].
+    limit : int, optional
+        Run at most this many runs now (the rest later with resume=True).
+    log : callable
+        Called with each line of the sweep's report.
+    executor : object, optional
+        An executor (pendubot.sweep.executors) used instead of the one workers and dask make.
+    fn : callable
+        fn(spec) -> row for one run on the FMUs (default: run_spec); one defined in the caller's main module
+        needs its `if __name__ == "__main__":` guard.
+    engine : str
+        "auto" (the batch engine where it runs the scenario exactly, else the FMUs), "batch" or "fmu".
+    chunk_size : int, optional
+        Runs per batch-engine task (default: 1000).
+    flags : dict, optional
+        How messages name the arguments (pendubot.sweep.cli passes the command's flags; default: these keyword
+        arguments).
+    dask_timeout_s : float
+        How long to wait for the Dask scheduler's answer, in seconds.
+
+    Returns
+    -------
+    SweepResult
+        The results table, the summary, the files written and the counts of runs.
+
+    Raises
+    ------
+    SweepError
+        Before anything runs: a mistake in the sweep file or its bases, no runs, an unknown engine or one that
+        cannot run a base, results in out_dir without resume=True, another sweep writing there, Dask workers
+        that do not fit. After the sweep: the verification sample found a difference between the batch engine
+        and the FMUs (the results stay written).
+    EnvironmentFault
+        The results folder cannot be written (before any run), writing fails during the sweep (naming where the
+        computed runs are), or the Dask scheduler cannot be reached.
+    KeyboardInterrupt
+        Ctrl-C or SIGTERM; every finished run is kept.
+    """
     say = naming(flags)
     refuse_in_a_starting_worker()
     t_start = time.perf_counter()

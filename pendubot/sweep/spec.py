@@ -93,7 +93,25 @@ class Sweep:
 
 
 def load_sweep(path):
-    """Parse and check a sweep file (and load its base scenarios). Raises SweepError naming the file and key."""
+    """Parse and check a sweep file, and load its base scenarios.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The sweep file, or a shipped sweep's name (pendubot.shipped.resolve).
+
+    Returns
+    -------
+    Sweep
+        The checked sweep, its bases loaded.
+
+    Raises
+    ------
+    SweepError
+        A missing file, invalid TOML or any mistake in it or its base scenarios (an unknown key, component or
+        variable, an axis value outside an FMU's range, a plot naming an axis the sweep does not have), naming
+        the file, the line and what to change.
+    """
     file = TomlFile.read(resolve(path, SWEEP), SweepError, "`pendubot list` shows the shipped sweeps")
     file.path = file.path.resolve()
     schema.check(file, schema.SWEEP)

@@ -49,9 +49,23 @@ DAMAGED = "damaged"   # parts/damaged/: part files that could not be read, moved
 
 
 def read_rows(parts_dir, log=None):
-    """run_id -> row from every part file, a later file's row of a run winning. A file in parts/ that cannot be
-    read, or that is no sweep's part file (no run_id column), costs only its own runs: it is moved to
-    parts/damaged/ (never deleted) and said in one line (log, default: stderr); its runs count as not run."""
+    """The rows of a sweep's part files, by run_id; a later file's row of a run wins.
+
+    A file in parts/ that cannot be read, or that is no sweep's part file (no run_id column), costs only its own
+    runs: it is moved to parts/damaged/ (never deleted) and said in one line; its runs count as not run.
+
+    Parameters
+    ----------
+    parts_dir : str or pathlib.Path
+        The sweep's parts/ folder (a missing folder holds no rows).
+    log : callable, optional
+        Called with the line about a damaged file (default: print to stderr).
+
+    Returns
+    -------
+    dict
+        {run_id: row}, each row a dict of the columns of results.parquet.
+    """
     import pyarrow.parquet as pq
     log = log or (lambda message: print(message, file=sys.stderr))
     rows = {}
