@@ -21,6 +21,8 @@ from pendubot.run.runner import run_scenario, with_metric_record
 from pendubot.sweep.chunks import first_difference, make_chunks
 from tools.compare_results import differences, rows as result_rows
 
+pytestmark = pytest.mark.fmu
+
 SCENARIOS = ROOT / "scenarios"
 HALF_PI = 1.5707963267948966
 
@@ -79,6 +81,22 @@ def test_every_signal_of_every_run_is_the_fmus_to_the_bit(name, settings):
         assert first_difference(time, signals, fmu.time, fmu.signals) is None, (name, settings[r])
     # the runs really differ (a batch that repeated run 0 would pass the loop above only for run 0)
     assert len({recorder.arrays(r)[1]["plant.q1"][-1] for r in range(len(runs))}) == len(runs)
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in SCENARIOS.glob("*.toml")))
+def test_every_shipped_scenario_is_the_fmus_to_the_bit_on_the_batch_engine(name):
+    """Two runs of each shipped scenario, the second from another start (and another noise seed where there is
+    noise), 0.5 s each."""
+    noisy = any(c.fmu.name == "NoiseSource.fmu" for c in load_scenario(SCENARIOS / name).components.values())
+    q1_0 = load_scenario(SCENARIOS / name).components["plant"].values.get("q1_0", HALF_PI)
+    second = {"plant.q1_0": q1_0 + 0.01, **({"noise.seed": 7} if noisy else {})}
+    runs = scenarios(name, [{}, second], stop_s=0.5)
+    assert unsupported(runs[0]) is None
+    master, recorder = run_batch(runs)
+    assert not master.failed.any()
+    for r, scenario in enumerate(runs):
+        fmu = run_scenario(scenario, warn=lambda message: None)
+        assert first_difference(*recorder.arrays(r), fmu.time, fmu.signals) is None, (name, r)
 
 
 EVENTS = """
