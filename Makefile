@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 LOCK := requirements.lock
 UV := uv==0.13.15
 
-.PHONY: run test build install lock
+.PHONY: run test test-fast test-fmu test-slow build install lock
 
 $(BIN)/pendubot: pyproject.toml $(LOCK)
 	$(PY) -m venv $(VENV)
@@ -22,6 +22,18 @@ run: install
 
 test: install
 	$(BIN)/python -m pytest -q
+
+# The suite's three tiers (pyproject.toml's markers; docs/testing.md): `make test` runs all of them.
+# test-fast: plain modules, scenario files, the design, the batch engine against stored references (no FMU built
+# or loaded), within a minute; test-fmu: the FMUs built and run; test-slow: the longest (minutes each).
+test-fast: install
+	$(BIN)/python -m pytest -q -m fast
+
+test-fmu: install
+	$(BIN)/python -m pytest -q -m fmu
+
+test-slow: install
+	$(BIN)/python -m pytest -q -m slow
 
 build: install
 	$(BIN)/pendubot build

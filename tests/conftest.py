@@ -18,15 +18,26 @@ The last three are Python packages, which their own test files skip on (pytest.i
 reason names the package): pytest_runtest_makereport below turns such a skip into a failure when the variable is
 set.
 
-Markers (pyproject.toml): `fmu` is given here to every test that uses the FMUs built from the sources (the
-built_fmus fixture, directly or through another fixture); `slow` is written on the tests that take longest.
+Tiers (pyproject.toml's markers; docs/testing.md): every test is in exactly one of three, written on it (a
+module's `pytestmark`, or a mark on the test or on one of its parameters):
+- `fast`: plain modules, scenario files and the schema, the design, the batch engine against stored references:
+  nothing builds or loads an FMU in the test process (`make test-fast`);
+- `fmu`: tests that build FMUs (the built_fmus fixture) or run them (fmus/ through fmpy, a C host, libcosim,
+  fmi-sim, the command line), in seconds (`make test-fmu`);
+- `slow`: minutes, not seconds (long fuzzing, big sweeps, the documents' long commands); `once` is a part of it.
+pytest_collection_modifyitems below stops the run before any test (a usage error naming the tests) when a test is
+in no tier or in two, when a test that uses built_fmus is `fast`, or when a `once` test is not `slow`; the
+fast_loads_no_fmu fixture fails a `fast` test that loads an FMU into fmpy or builds one with pythonfmu (a test
+that only starts a process doing so is not seen: mark it `fmu` by hand).
 """
 import os
 import shutil
 import signal
 import zipfile
 
+import fmpy.fmi1
 import pytest
+from pythonfmu import FmuBuilder
 
 from pendubot.build.fmus import FMU_SOURCES, build_all
 from pendubot.fmi.harness import FmuHarness
@@ -34,6 +45,7 @@ from pendubot.fmi.harness import FmuHarness
 MODELS = tuple(source.model for source in FMU_SOURCES)  # the eight FMUs: PendubotPlant, NoiseSource, ...
 REQUIRED_MODULES = {"PENDUBOT_REQUIRE_LIBCOSIM": "libcosimpy", "PENDUBOT_REQUIRE_DASK": "distributed",
                     "PENDUBOT_REQUIRE_ECOS": "ecospy"}
+TIERS = ("fast", "fmu", "slow")   # pyproject.toml's markers: every test carries exactly one
 REQUIRE_VARIABLES = ("PENDUBOT_REQUIRE_C_TOOLS", "PENDUBOT_REQUIRE_FMI_SIM", "PENDUBOT_REQUIRE_VALGRIND",
                      "PENDUBOT_REQUIRE_SHARED_LIBPYTHON", *REQUIRED_MODULES)
 
@@ -70,10 +82,51 @@ def pytest_runtest_makereport(item, call):
                 report.longrepr = f"{reason}; {variable} is set, so this test must run, not skip"
 
 
+def tier_problem(item):
+    """Why `item` is not in exactly one tier as the module docstring says, or None."""
+    names = {mark.name for mark in item.iter_markers()}
+    tiers = [tier for tier in TIERS if tier in names]
+    if len(tiers) != 1:
+        return f"in {' and '.join(tiers)}" if tiers else f"in no tier (mark it one of {', '.join(TIERS)})"
+    if tiers == ["fast"] and "built_fmus" in getattr(item, "fixturenames", ()):
+        return "marked fast, but it uses built_fmus (a build of the FMUs): mark it fmu"
+    if "once" in names and tiers != ["slow"]:
+        return f"marked once, which is a part of slow, but in {tiers[0]}"
+    return None
+
+
+@pytest.hookimpl(tryfirst=True)   # before -m deselects: every collected test is checked, whatever is selected
 def pytest_collection_modifyitems(config, items):
-    for item in items:
-        if "built_fmus" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.fmu)
+    problems = [f"  {item.nodeid}: {problem}" for item in items if (problem := tier_problem(item))]
+    if problems:
+        raise pytest.UsageError("tests not in exactly one tier (fast, fmu, slow; tests/conftest.py):\n"
+                                + "\n".join(problems))
+
+
+@pytest.fixture(autouse=True)
+def fast_loads_no_fmu(request):
+    """A `fast` test fails (at teardown) when it loaded an FMU into fmpy or built one with pythonfmu."""
+    if request.node.get_closest_marker("fast") is None:
+        yield
+        return
+    seen = []
+    load, build = fmpy.fmi1._FMU.__init__, FmuBuilder.build_FMU
+
+    def loading(self, *args, **kwargs):
+        seen.append(f"fmpy loaded {kwargs.get('unzipDirectory') or kwargs.get('modelIdentifier') or 'an FMU'}")
+        return load(self, *args, **kwargs)
+
+    def building(*args, **kwargs):
+        seen.append(f"pythonfmu built {args[0] if args else kwargs.get('script_file', 'an FMU')}")
+        return build(*args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(fmpy.fmi1._FMU, "__init__", loading)
+        patch.setattr(FmuBuilder, "build_FMU", staticmethod(building))
+        yield
+    if seen:
+        pytest.fail(f"{request.node.nodeid} is marked fast but {seen[0]} ({len(seen)} FMU(s) in all): the fast tier "
+                    "loads and builds no FMU; mark it fmu (tests/conftest.py)", pytrace=False)
 
 
 @pytest.fixture(scope="session")

@@ -52,6 +52,7 @@ def zoh(params, h):
     return E[:4, :4], E[:4, 4:], A, B
 
 
+@pytest.mark.fast
 def test_upright_transition_is_the_zoh_of_the_linearization_to_fifth_order():
     h = STEP_S
     Ad, Bd = (np.array(a) for a in akf.upright_transition(MODEL, 1.0, 1.0, h))
@@ -68,6 +69,7 @@ def test_upright_transition_is_the_zoh_of_the_linearization_to_fifth_order():
                                atol=2 * h * n ** 5 / 720 * np.linalg.norm(B))
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("th1, th2, masses", [(1.1, 1.0, dict(m1=0.11)), (1.0, 0.8, dict(m2=0.064)),
                                               (1.25, 0.75, dict(m1=0.125, m2=0.06))])
 def test_the_ratios_scale_the_models_masses(th1, th2, masses):
@@ -87,6 +89,7 @@ def test_the_ratios_scale_the_models_masses(th1, th2, masses):
     assert np.max(np.abs(Ad - np.array(akf.upright_transition(MODEL, 1.0, 1.0, h)[0]))) > 1e-4
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("sensors", [2, 4])
 def test_with_the_masses_known_it_is_the_linear_filter_with_the_time_varying_gain(sensors):
     # mass_std 1e-9, mass_walk 0: the mass ratios' variance is 1e-18, so the gain moves them by ~1e-18 (below an
@@ -139,6 +142,7 @@ def complex_step(model, x, th1, th2, u, h, which):
     return np.array([sum(a * xi for a, xi in zip(row, x)) + b[0] * u for row, b in zip(Ad, Bd)]).imag / e
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("th1, th2", [(1.0, 1.0), (1.3, 0.7), (0.6, 1.4)])
 def test_the_mass_columns_of_the_jacobian_are_the_derivatives_of_the_prediction(th1, th2):
     rng = np.random.default_rng(8)
@@ -233,6 +237,7 @@ def richardson(model, x, th1, th2, u, h, e=3e-3):
     return np.stack(columns, axis=1)
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("th1, th2", [(1.0, 1.0), (1.3, 0.7), (0.6, 1.4), (0.5, 1.5)])
 def test_the_analytic_jacobian_is_the_dual_number_one(th1, th2):
     rng = np.random.default_rng(22)
@@ -260,6 +265,7 @@ def test_the_analytic_jacobian_is_the_dual_number_one(th1, th2):
         np.testing.assert_array_equal(F[4:], [[0.0] * 4 + [1.0, 0.0], [0.0] * 5 + [1.0]])
 
 
+@pytest.mark.fast
 def test_the_covariance_prediction_is_f_p_f_transposed_plus_the_noise():
     # the block form against the full product F P F' + diag(Qn, walk, walk) with numpy, on a random symmetric
     # positive-definite P and a full Qn; rounding only (measured ~1e-16 of the largest entry; 1e-14 allowed)
@@ -291,6 +297,7 @@ def excitation(k):
     return 0.05 * (math.sin(2.1 * t) + math.sin(5.3 * t) + math.sin(11.7 * t))
 
 
+@pytest.mark.fast
 def test_on_the_linear_plant_the_mass_ratios_converge_to_the_true_ones():
     # the plant: the LINEAR upright model at the true masses (so the filter's model family holds it exactly and
     # the masses are identifiable), held by the paper's LQR on its true state, plus the excitation; 4 sensors
@@ -319,6 +326,7 @@ def test_on_the_linear_plant_the_mass_ratios_converge_to_the_true_ones():
     assert np.all(np.abs(th - TRUE_RATIOS) < 3 * std + 1e-3), (th, std)
 
 
+@pytest.mark.fast
 def test_the_bound_keeps_a_nan_a_nan():
     # the clipping of the ratios must not turn a NaN into a bound (which the FMU's non-finite check would miss)
     assert math.isnan(akf.bounded(math.nan, 0.5, 1.5))
@@ -333,6 +341,7 @@ def test_the_bound_keeps_a_nan_a_nan():
     assert all(math.isnan(v) for v in z), z
 
 
+@pytest.mark.fast
 def test_the_ratios_are_kept_within_the_range():
     # large measurements the model cannot explain (0.3 rad, jumping every step) push the ratios; a wide prior and a
     # fast random walk let them move far; they stop at 1 -+ mass_range
@@ -356,6 +365,7 @@ def scripted(k):
     return y, 0.2 * math.sin(1.3 * t) + 0.05
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("sensors, form", [(2, 0), (2, 1), (4, 0)], ids=["angles-filter", "angles-predictor",
                                                                         "velocities-filter"])
 def test_the_fmu_is_the_plain_module_bit_for_bit(open_fmu, sensors, form):
@@ -391,6 +401,7 @@ def test_the_fmu_is_the_plain_module_bit_for_bit(open_fmu, sensors, form):
     assert np.ptp(np.array(ratios), axis=0).min() > 1e-3   # the masses were estimated, not left at the model's
 
 
+@pytest.mark.fmu
 def test_the_default_parameters(open_fmu, built_fmus):
     md = read_model_description(str(built_fmus["AdaptiveKalmanEstimator"]))
     start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
@@ -411,6 +422,7 @@ def test_the_default_parameters(open_fmu, built_fmus):
                                  akf.MASS_RANGE).covariance("filter")[:4])]
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("parameters, keywords", [
     (dict(mass_std=0.0), ["parameter mass_std = 0.0", "must be a positive number"]),
     (dict(mass_range=1.5), ["parameter mass_range = 1.5", "between 0 and 1 (excluded)"]),
@@ -431,6 +443,7 @@ def test_bad_mass_parameters_are_refused_with_a_clear_message(open_fmu, paramete
 MISMATCH = {"plant.m1": 0.125, "plant.m2": 0.06, **{f"noise.variance{i}": 1e-5 for i in range(1, 5)}}
 
 
+@pytest.mark.fmu
 def test_in_the_loop_with_the_masses_off_it_balances_and_estimates_better_than_the_linear_filter():
     # the plant's masses 1.25 m1 and 0.75 m2 of the model's (the design's), the sensors 100 times less noisy than
     # the filters are told (1e-5): what is left of the estimation error is the model's

@@ -2,9 +2,12 @@
 import math
 
 from PIL import Image
+import pytest
 
 from pendubot.cli import main
 from pendubot.run.animation import animate, link_points, read_timeseries
+
+pytestmark = pytest.mark.fast
 
 
 def write_series(path, seconds=1.0, step=0.01, mode=True):

@@ -12,6 +12,8 @@ from pendubot import FMU_DIR, ROOT
 from pendubot.build.bundle import FMU_SOURCES
 from pendubot.batch.components import component_class
 
+pytestmark = pytest.mark.fast
+
 MODELS = [source.model for source in FMU_SOURCES]
 # the engines: the FMU's one adapter and the batch engine; every variable name they use comes from a component
 ENGINES = [ROOT / "fmu_runtime" / "guarded_slave.py", *sorted((ROOT / "pendubot" / "batch").glob("*.py"))]

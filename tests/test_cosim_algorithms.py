@@ -22,6 +22,8 @@ from pendubot.design.block import designed_values
 from pendubot.errors import UnknownName, UsageError
 from pendubot.run.observers import Recorder
 
+pytestmark = pytest.mark.fmu
+
 NOMINAL = ROOT / "scenarios" / "lqr_nominal.toml"
 STOP_S = 0.5   # 50 steps of 0.01 s
 

@@ -7,8 +7,11 @@ from fmpy import simulate_fmu
 from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import read_csv, validate_repo
 from fmpy.util import read_ref_opt_file
+import pytest
 
 from pendubot.build import crosscheck
+
+pytestmark = pytest.mark.fmu
 
 MODELS = ("PendubotPlant", "NoiseSource", "KalmanEstimator", "ExtendedKalmanEstimator", "AdaptiveKalmanEstimator",
           "LqrGain", "SwingUpController", "Supervisor")

@@ -23,6 +23,8 @@ from pendubot.model import paper
 from pendubot.sources import lqr
 from significant_digits import assert_sig_digits
 
+pytestmark = pytest.mark.fast
+
 PAPER_K = np.array([[-59.8531, -38.7811, -59.8290, -37.1507]])          # paper, Section III
 PAPER_L = np.array([[5.5353, -0.2079], [15.536, -0.7785], [-2.0792, 3.3808], [-10.7535, 5.9312]])  # paper, III
 Q_LQR = np.diag([0.01, 0.1, 0.01, 1.0])

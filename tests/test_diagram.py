@@ -23,6 +23,7 @@ def local_copy(tmp_path, name, edit=lambda text: text):
     return path
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_every_shipped_scenario_draws_its_own_wiring(path, tmp_path):
     scenario = load_scenario(path)
@@ -48,6 +49,7 @@ def test_every_shipped_scenario_draws_its_own_wiring(path, tmp_path):
     assert out.read_bytes()[:8] == PNG
 
 
+@pytest.mark.fast
 def test_the_lqg_diagram_is_the_papers_loop():
     layout = block_layout(SCENARIO_DIR / "lqg.toml")
     assert [(b.name, b.model) for b in layout.boxes] == [
@@ -65,6 +67,7 @@ def test_the_lqg_diagram_is_the_papers_loop():
     assert layout.arrow("lqr", "plant").lane != layout.arrow("lqr", "kalman").lane   # overlapping spans
 
 
+@pytest.mark.fast
 def test_a_connection_added_to_a_scenario_shows_as_an_arrow(tmp_path):
     before = block_layout(local_copy(tmp_path, "lqg.toml"))
     assert ("plant", "lqr") not in {(a.source, a.target) for a in before.arrows}
@@ -75,6 +78,7 @@ def test_a_connection_added_to_a_scenario_shows_as_an_arrow(tmp_path):
     assert [b.name for b in after.boxes] == [b.name for b in before.boxes]
 
 
+@pytest.mark.fast
 def test_a_connection_removed_from_a_scenario_loses_its_arrow(tmp_path):
     layout = block_layout(local_copy(tmp_path, "lqg.toml", lambda text: text.replace('  "lqr.tau -> kalman.u",\n',
                                                                                      "")))
@@ -83,6 +87,7 @@ def test_a_connection_removed_from_a_scenario_loses_its_arrow(tmp_path):
     assert layout.arrow("lqr", "plant").lane == 0
 
 
+@pytest.mark.fast
 def test_an_arrow_over_boxes_is_routed_above_them():
     layout = block_layout(SCENARIO_DIR / "swing_up_lqr.toml")
     assert [b.name for b in layout.boxes] == ["plant", "lqr", "swing_up", "supervisor"]
@@ -103,6 +108,7 @@ def algebraic_loop(tmp_path):
                                                                             '"lqr.tau -> noise.u1"'))
 
 
+@pytest.mark.fast
 def test_an_algebraic_loop_is_refused_with_the_masters_error(tmp_path, capsys):
     path = algebraic_loop(tmp_path)
     scenario = load_scenario(path)
@@ -118,6 +124,7 @@ def test_an_algebraic_loop_is_refused_with_the_masters_error(tmp_path, capsys):
     assert not (tmp_path / "loop.png").exists()
 
 
+@pytest.mark.fast
 def test_the_command_writes_the_png(tmp_path, capsys, monkeypatch):
     out = tmp_path / "lqg.png"
     assert main(["diagram", str(SCENARIO_DIR / "lqg.toml"), "-o", str(out)]) == 0
@@ -127,6 +134,7 @@ def test_the_command_writes_the_png(tmp_path, capsys, monkeypatch):
     assert (tmp_path / "lqr_nominal_block_diagram.png").read_bytes()[:8] == PNG
 
 
+@pytest.mark.fast
 def test_jacobi_mode_keeps_the_plan(tmp_path):
     from dataclasses import replace
     scenario = load_scenario(SCENARIO_DIR / "lqg.toml")
@@ -134,6 +142,7 @@ def test_jacobi_mode_keeps_the_plan(tmp_path):
     assert jacobi.mode == "jacobi" and jacobi.boxes == sampled.boxes and jacobi.arrows == sampled.arrows
 
 
+@pytest.mark.fmu
 def test_paper_figures_include_figure_5(tmp_path):
     from pendubot.run import plots
     from pendubot.run.runner import run_scenario
@@ -145,6 +154,7 @@ def test_paper_figures_include_figure_5(tmp_path):
     assert (tmp_path / "fig5_block_diagram.png").read_bytes()[:8] == PNG
 
 
+@pytest.mark.fast
 def test_an_output_that_cannot_be_written_is_one_line_before_drawing(tmp_path, capsys):
     lqg = str(SCENARIO_DIR / "lqg.toml")
     assert main(["diagram", lqg, "-o", str(tmp_path)]) == 2          # a folder
@@ -157,6 +167,7 @@ def test_an_output_that_cannot_be_written_is_one_line_before_drawing(tmp_path, c
     assert (tmp_path / "new" / "x.png").read_bytes()[:8] == PNG
 
 
+@pytest.mark.fast
 def test_an_ssp_archive_draws_the_wiring_it_holds(tmp_path, capsys):
     from pendubot.interop.ssp_export import export_ssp
     from pendubot.interop.ssp_import import import_ssp

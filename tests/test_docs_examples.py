@@ -162,6 +162,7 @@ EXAMPLES, PROBLEMS = collect()
 RUNNABLE = [e for e in EXAMPLES if e.kind != "data" and e.mark != "not run"]
 
 
+@pytest.mark.fast
 def test_every_block_and_command_is_run_or_marked():
     assert PROBLEMS == []
     unmarked = [f"{e.id}: {e.text.splitlines()[0][:70]!r}" for e in EXAMPLES if e.kind == "data" and not e.mark]
@@ -174,6 +175,7 @@ def test_every_block_and_command_is_run_or_marked():
     assert len(RUNNABLE) >= 15   # the parser finds the documents' examples (README alone has 10)
 
 
+@pytest.mark.fast
 def test_the_parser_sees_what_a_reader_sees(tmp_path):
     doc = tmp_path / "doc.md"
     doc.write_text("Run `.venv/bin/pendubot list` or <!-- not run: a placeholder --> `make test PY=X`.\n"  # 1
@@ -234,6 +236,7 @@ OUTSIDE = re.compile("|".join(["/wor" + "k/", r"\.\./shar" + "ed", "shared/pap" 
                                r"\bDESIG" + r"N\.md\b"]))
 
 
+@pytest.mark.fast
 def test_no_file_cites_a_file_outside_the_repository():
     cited = []
     for path in checkout_files():
@@ -276,7 +279,7 @@ def _marks(example):
     if example.mark == "long":
         return [pytest.mark.slow, pytest.mark.once, pytest.mark.skipif(not os.environ.get("PENDUBOT_DOCS_LONG"),
                                                      reason=f"{example.reason}: set PENDUBOT_DOCS_LONG=1")]
-    return []
+    return [pytest.mark.fmu]   # a command or block of the documents: most run the FMUs
 
 
 def run(example, ws, env):
@@ -301,6 +304,7 @@ def test_example_runs_as_written(example, workspace):
     assert passed, message
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("kind, text", [
     ("shell", ".venv/bin/pendubot run scenarios/lqg.toml --stop 1"),                   # an option that is gone
     ("shell", ".venv/bin/pendubot list\n.venv/bin/pendubot run scenarios/lqg_old.toml"),  # a later line fails

@@ -18,6 +18,8 @@ from pendubot.design import lqg as design
 from pendubot.model import paper
 from significant_digits import assert_sig_digits
 
+pytestmark = pytest.mark.fast
+
 # Own transcription of the paper, Section II.B (eq. (3) A and B, eq. (5), and O printed below eq. (6)).
 PAPER_A = np.array([[0, 1, 0, 0], [7.8312, 0, -0.2631, 0], [0, 0, 0, 1], [-5.8583, 0, 2.8783, 0]])
 PAPER_B = np.array([[0], [20.1247], [0], [-21.7213]])

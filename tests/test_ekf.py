@@ -29,6 +29,7 @@ STEP_S = 0.01
 HANGING = -math.pi / 2
 
 
+@pytest.mark.fast
 def test_jacobian_matches_central_differences_at_any_state():
     p = dyn.PendubotParameters.paper(b1=0.01, b2=0.02)
     rng = np.random.default_rng(3)
@@ -46,6 +47,7 @@ def test_jacobian_matches_central_differences_at_any_state():
         np.testing.assert_allclose(np.array(B)[:, 0], (f(x, tau + eps) - f(x, tau - eps)) / (2 * eps), atol=1e-7)
 
 
+@pytest.mark.fast
 def test_jacobian_at_the_upright_equilibrium_is_the_linearization():
     A, B = dyn.jacobian(PAPER, (math.pi / 2, 0.0, 0.0, 0.0), dyn.equilibrium_torque(PAPER, math.pi / 2, 0.0))
     A0, B0 = dyn.linearize(PAPER)
@@ -53,6 +55,7 @@ def test_jacobian_at_the_upright_equilibrium_is_the_linearization():
     np.testing.assert_allclose(B, B0, rtol=0, atol=1e-14)
 
 
+@pytest.mark.fast
 def test_transition_matrix_is_the_matrix_exponential_to_fifth_order():
     A, _ = dyn.jacobian(PAPER, (1.2, 0.4, 0.5, -0.3), 0.2)
     h = STEP_S
@@ -61,6 +64,7 @@ def test_transition_matrix_is_the_matrix_exponential_to_fifth_order():
                                atol=2 * norm ** 5 / 120)
 
 
+@pytest.mark.fast
 def test_near_upright_at_rest_the_ekf_is_the_linear_filter_with_the_time_varying_gain():
     # tiny signals: the nonlinear model and the ZOH model differ by O(x^2), the series by O((|A| h)^5)
     rng = np.random.default_rng(5)
@@ -135,6 +139,7 @@ def inside(values, dof):
     return float(np.mean((mean >= lo) & (mean <= hi))), float(mean.mean()), (lo, hi)
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("sensors", [2, 4])
 def test_ekf_is_consistent_on_the_swinging_nonlinear_plant(sensors):
     X, Y, rn = simulate_swing(sensors)
@@ -147,6 +152,7 @@ def test_ekf_is_consistent_on_the_swinging_nonlinear_plant(sensors):
     assert nis_inside >= 0.85 and nis_band[0] < nis_mean < nis_band[1], (nis_inside, nis_mean, nis_band)
 
 
+@pytest.mark.fast
 def test_an_ekf_told_a_tenth_of_the_measurement_noise_fails_the_same_test():
     X, Y, rn = simulate_swing(2)
     _, nees, nis = run_ekf(X, Y, rn / 10)
@@ -155,6 +161,7 @@ def test_an_ekf_told_a_tenth_of_the_measurement_noise_fails_the_same_test():
         assert share <= 0.15 and mean > hi, (share, mean, hi)
 
 
+@pytest.mark.fast
 def test_far_from_upright_the_ekf_tracks_the_plant_and_the_linear_filter_does_not():
     # the same swing, the linear filter designed at the upright point (its default) told the hanging start
     X, Y, rn = simulate_swing(2, runs=5)
@@ -172,6 +179,7 @@ def test_far_from_upright_the_ekf_tracks_the_plant_and_the_linear_filter_does_no
     assert rms_ekf < 0.02 and rms_lin > 10 * rms_ekf, (rms_ekf, rms_lin)
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("sensors, form", [(2, 0), (2, 1), (4, 0)], ids=["angles-filter", "angles-predictor",
                                                                         "velocities-filter"])
 def test_the_fmu_is_the_plain_module_bit_for_bit(open_fmu, sensors, form):

@@ -138,6 +138,7 @@ def describe(name, s):
             f"{s['inside']:.2f} (above {s['above']:.2f}, below {s['below']:.2f})")
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("gain_mode", ["steady", "time_varying"])
 def test_nees_and_nis_are_inside_their_chi_square_bounds(gain_mode):
     nees, nis = consistency(gain_mode, 1.0, seed=11)
@@ -147,6 +148,7 @@ def test_nees_and_nis_are_inside_their_chi_square_bounds(gain_mode):
         assert s["lo"] <= s["time_average"] <= s["hi"], describe(name, s)
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("gain_mode", ["steady", "time_varying"])
 @pytest.mark.parametrize("rn_factor,side", [(0.1, "above"), (10.0, "below")], ids=["told_Rn_over_10", "told_10_Rn"])
 def test_a_filter_told_the_wrong_rn_fails_both_tests(gain_mode, rn_factor, side):
@@ -159,6 +161,7 @@ def test_a_filter_told_the_wrong_rn_fails_both_tests(gain_mode, rn_factor, side)
         assert (s["time_average"] > s["hi"]) if side == "above" else (s["time_average"] < s["lo"]), describe(name, s)
 
 
+@pytest.mark.fast
 def test_covariance_without_advancing_and_step_unchanged():
     """covariance() does not advance the filter, returns new lists, and the predictor form is P(k|k-1) itself."""
     rn_told, M, P0 = filter_setup("time_varying", 1.0)
@@ -220,6 +223,7 @@ def run_fmu(path, unzip_dir, form, gain_mode, X, Y, U):
     return estimates, variances
 
 
+@pytest.mark.fast
 def test_default_model_is_the_design_model():
     # the FMU's default Ad, Bd (kalman_defaults, generated from pendubot.design.lqg to 12 significant digits)
     # are the design's, recomputed here by the installed scipy: equal to 1e-11 relative (the rounding)
@@ -227,6 +231,7 @@ def test_default_model_is_the_design_model():
     np.testing.assert_allclose(BD, PAPER["Bd"], rtol=1e-11, atol=1e-15)
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("case", FMU_CASES)
 def test_fmu_variance_outputs_match_the_estimation_error_variance(built_fmus, kalman_dir, case):
     form, gain_mode = FMU_CASES[case]

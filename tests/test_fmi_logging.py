@@ -2,7 +2,10 @@
 (fmpy's C logger proxy keeps one target per process; pendubot.fmi.logger dispatches by instance name)."""
 import gc
 
+import pytest
 from pendubot.fmi.harness import FmuHarness
+
+pytestmark = pytest.mark.fmu
 
 
 def test_messages_go_to_their_own_instance(built_fmus):

@@ -17,6 +17,8 @@ from pendubot.sources import modes as modes
 from pendubot.build.fmus import FMU_SOURCES
 from pendubot.model.states import PAPER_ORDER, PLANT_ORDER
 
+pytestmark = pytest.mark.fmu
+
 MODELS = tuple(source.model for source in FMU_SOURCES)
 STEP_S = 0.01
 DISCARD = 2

@@ -30,6 +30,8 @@ from pendubot.fmi.harness import FmuHarness
 from pendubot.sources import dynamics as dyn
 from pendubot.model.states import PAPER_ORDER, PLANT_ORDER
 
+pytestmark = pytest.mark.fmu
+
 MODELS = tuple(source.model for source in FMU_SOURCES)
 STEP_S = 0.01
 DEG_PER_RAD = 180.0 / math.pi

@@ -159,6 +159,7 @@ if __name__ != "__main__":
         return [v for v in read_model_description(str(fmu)).modelVariables
                 if v.causality == "parameter" and v.variability == "fixed"]
 
+    @pytest.mark.fmu
     @pytest.mark.parametrize("model", MODELS)
     def test_a_fixed_parameter_set_after_initialization_is_refused_and_changes_nothing(open_fmu, built_fmus, model):
         """FMI 2.0 forbids setting a fixed parameter after initialization; the runtime (fmu_runtime/guarded_slave.py,
@@ -205,6 +206,7 @@ if __name__ != "__main__":
         return [v for v in read_model_description(str(fmu)).modelVariables if v.causality == "output"]
 
 
+    @pytest.mark.fmu
     def test_kalman_outputs_follow_the_filter_when_time_cannot_move(open_fmu):
         """Found by the 2000-example run: at t = 1e16 a step of 0.01 leaves the communication point where it was
         (0.01 is below the spacing of doubles there), but the filter advances; the estimator's output caches were

@@ -10,6 +10,8 @@ from pendubot import FMU_DIR
 from pendubot.build.fmus import FMU_SOURCES
 from pendubot.src.fmu_runtime.guarded_slave import slave_class
 
+pytestmark = pytest.mark.fast
+
 
 @pytest.mark.parametrize("source", FMU_SOURCES, ids=lambda s: s.model)
 def test_the_adapter_of_each_component_declares_the_fmus_variables(source, tmp_path):

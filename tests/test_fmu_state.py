@@ -23,6 +23,8 @@ from pendubot.sources import modes as modes
 from pendubot.sources import kalman_defaults as kd
 from pendubot.model.states import PAPER_ORDER
 
+pytestmark = pytest.mark.fmu
+
 STEP_S = 0.01
 STEPS = 60
 SPLIT = 25  # the step at which the state is saved

@@ -8,6 +8,8 @@ import pytest
 from pendubot import FMU_DIR
 from pendubot.build.fmus import FMU_SOURCES, build_all
 
+pytestmark = pytest.mark.fmu
+
 MODELS = tuple(source.model for source in FMU_SOURCES)
 FIX = "run `pendubot build` and commit fmus/"
 

@@ -19,6 +19,8 @@ from pendubot.sources import kalman_defaults as defaults
 from pendubot.sources import lqr as lqr
 from pendubot.design import lqg as design
 
+pytestmark = pytest.mark.fast
+
 C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
 C_WITH_VELOCITIES = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])   # y = q1, q2, qd1, qd2
 AD, BD = np.array(defaults.AD), np.array(defaults.BD)

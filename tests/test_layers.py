@@ -7,6 +7,8 @@ import pytest
 
 from pendubot import ROOT
 
+pytestmark = pytest.mark.fast
+
 spec = importlib.util.spec_from_file_location("import_graph", ROOT / "tools" / "import_graph.py")
 import_graph = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(import_graph)

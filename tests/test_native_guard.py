@@ -50,6 +50,7 @@ def _vrs(variables, kind, causality=None):
     return ",".join(str(vr) for vr, k, c in variables.values() if k == kind and causality in (None, c)) or "0"
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("model", MODELS)
 def test_c_fuzz_host_finds_no_crash_hang_or_violation(built_fmus, unzip, c_tools, tmp_path, model, capsys):
     with capsys.disabled():
@@ -77,6 +78,7 @@ def test_c_fuzz_host_finds_no_crash_hang_or_violation(built_fmus, unzip, c_tools
 
 # ---- resource URIs and folders ----------------------------------------------------------------------------------
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("form", ["file3", "file1", "localhost", "encoded"])
 def test_every_file_uri_form_loads_from_an_unusual_folder(built_fmus, host_spec, c_tools, tmp_path, form):
     # file:///dir, file:/dir, file://localhost/dir, and every byte percent-encoded (RFC 8089, FMI 2.0 section 2.1.5)
@@ -85,6 +87,7 @@ def test_every_file_uri_form_loads_from_an_unusual_folder(built_fmus, host_spec,
     assert "refused" not in run.stderr, run.stderr
 
 
+@pytest.mark.fmu
 def test_fmpy_runs_the_fmus_unzipped_under_an_unusual_folder(built_fmus, tmp_path):
     # before the guard: exit 139 (pythonfmu did not decode the %C3%BC fmpy writes, and crashed on the missing file)
     script = ("import sys, fmpy\n"
@@ -98,6 +101,7 @@ def test_fmpy_runs_the_fmus_unzipped_under_an_unusual_folder(built_fmus, tmp_pat
     assert run.returncode == 0 and run.stdout.strip() == "OK", f"exit {run.returncode}:\n{run.stderr[-3000:]}"
 
 
+@pytest.mark.fmu
 def test_sys_path_does_not_grow_with_instantiations(built_fmus, tmp_path):
     # pythonfmu puts the resources folder in front of sys.path on every fmi2Instantiate; the runtime keeps one entry
     from pendubot.fmi.harness import FmuHarness
@@ -110,6 +114,7 @@ def test_sys_path_does_not_grow_with_instantiations(built_fmus, tmp_path):
 
 # ---- teardown ---------------------------------------------------------------------------------------------------
 
+@pytest.mark.fmu
 def test_instances_freed_from_an_exit_handler_with_long_paths_20_of_20(built_fmus, host_spec, c_tools, tmp_path):
     # a C++ host with static objects frees its FMUs after main returns. Before the guard pythonfmu's library
     # destructor freed its interpreter bookkeeping twice then: "corrupted double-linked list" in 2 runs of 3
@@ -155,6 +160,7 @@ INVALID_PARAMETERS = [
 ]
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("model,name,value,message", INVALID_PARAMETERS, ids=[f"{m}-{n}" for m, n, _, _ in
                                                                                INVALID_PARAMETERS])
 def test_fmi_sim_fails_on_an_invalid_parameter_with_the_fmus_message(built_fmus, tmp_path, model, name, value,
@@ -171,6 +177,7 @@ def test_fmi_sim_fails_on_an_invalid_parameter_with_the_fmus_message(built_fmus,
 
 # ---- logging ----------------------------------------------------------------------------------------------------
 
+@pytest.mark.fmu
 def test_errors_reach_the_host_with_logging_off(open_fmu):
     # FMI 2.0 lets an FMU report errors always; with loggingOn = fmi2False pythonfmu used to drop them all
     fmu = open_fmu("PendubotPlant")
@@ -234,6 +241,7 @@ print("freed")
 '''
 
 
+@pytest.mark.fmu
 def test_after_a_fatal_every_call_is_refused_and_free_is_safe(tmp_path):
     # pythonfmu releases its Python objects on fmi2Fatal but keeps pointing at them: before the guard the next
     # call crashed the host (SIGSEGV)

@@ -35,8 +35,9 @@ from pendubot.build import native_proxy
 from pendubot.build.native_proxy import (LIBPYTHON_CANDIDATES, NATIVE_DIR, OVERRIDE_VARIABLE, PREBUILT_PROXY,
                                    PROXY_SOURCES, REAL_LIBRARY, ProxyError, install_proxy, remove_proxy)
 
-pytestmark = pytest.mark.skipif(sys.platform != "linux" or platform.machine() != "x86_64",
-                                reason="the FMU proxy is built for linux64 (x86_64) only")
+pytestmark = [pytest.mark.skipif(sys.platform != "linux" or platform.machine() != "x86_64",
+                                 reason="the FMU proxy is built for linux64 (x86_64) only"),
+              pytest.mark.fmu]
 
 STEP_S = 0.01
 N_STEPS = 400                 # 4 s

@@ -19,6 +19,8 @@ import pytest
 from pendubot.sources import noise as noise
 from pendubot.sources import lqr as lqr
 
+pytestmark = pytest.mark.fast
+
 N = 100_000
 VARIANCES = (0.001, 0.01, 0.0, 2.0)
 PAPER_K = (-59.8531, -38.7811, -59.8290, -37.1507)   # paper, Section III

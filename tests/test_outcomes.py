@@ -39,6 +39,7 @@ def one_line(err):
     return lines[0]
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("status, metrics, outcome", [
     ("ok", {"balanced": True}, Outcome.BALANCED),
     ("ok", {"balanced": False, "fell_at_s": 1.5}, Outcome.FELL),
@@ -53,6 +54,7 @@ def test_judge_gives_one_outcome_and_a_failed_run_never_succeeds(status, metrics
     assert outcome.success == (outcome in (Outcome.BALANCED, Outcome.SWUNG_UP, Outcome.RAN))
 
 
+@pytest.mark.fast
 def test_describe_says_when():
     assert describe(Outcome.FELL, {"fell_at_s": 1.25}) == "fell at t = 1.25 s"
     assert describe(Outcome.SWUNG_UP, {"time_to_balance": 28.5}) == "swung up and balanced at t = 28.5 s"
@@ -61,6 +63,7 @@ def test_describe_says_when():
     assert describe(Outcome.FAILED, {"fell_at_s": float("nan")}, "x") == "failed: x"
 
 
+@pytest.mark.fmu
 def test_a_run_that_fails_at_its_start_says_failed_in_strict_json(tmp_path, capsys):
     """The issue's case: m1 = 1.7e308 makes the plant's first step non-finite. Before: `balanced 1`, exit 1 with
     "balanced": true and "rms_u": NaN in metrics.json, and numpy's empty-slice warnings."""
@@ -75,6 +78,7 @@ def test_a_run_that_fails_at_its_start_says_failed_in_strict_json(tmp_path, caps
     assert record["metrics"]["balanced"] is False and record["metrics"]["rms_u"] is None
 
 
+@pytest.mark.fmu
 def test_a_run_in_which_the_pendulum_falls_exits_1_and_says_when(tmp_path, capsys):
     """q1 starts 0.33 rad past upright, outside the paper's LQR's region of attraction (docs/design.md)."""
     code, out, _ = run_cli(capsys, "run", NOMINAL, "--set", "plant.q1_0=1.9", *SHORT, "--out", str(tmp_path))
@@ -85,6 +89,7 @@ def test_a_run_in_which_the_pendulum_falls_exits_1_and_says_when(tmp_path, capsy
     assert 0 < record["metrics"]["fell_at_s"] <= 0.5
 
 
+@pytest.mark.fmu
 def test_a_balanced_run_exits_0_and_the_experiment_is_settable(tmp_path, capsys):
     code, out, _ = run_cli(capsys, "run", NOMINAL, *SHORT, "--set", "experiment.mode=jacobi", "--out", str(tmp_path))
     assert code == EXIT_OK and out.startswith("lqr_nominal.toml: balanced, 51 points"), out
@@ -92,6 +97,7 @@ def test_a_balanced_run_exits_0_and_the_experiment_is_settable(tmp_path, capsys)
     assert record["outcome"] == "balanced" and record["mode"] == "jacobi" and record["steps_recorded"] == 51
 
 
+@pytest.mark.fmu
 def test_a_swing_up_that_balances_reports_it(capsys):
     """Before: `balanced 0` for a run that swung up and balanced (balanced judges a run that starts upright)."""
     code, out, _ = run_cli(capsys, "run", str(SCENARIO_DIR / "swing_up_lqr.toml"))
@@ -99,6 +105,7 @@ def test_a_swing_up_that_balances_reports_it(capsys):
     assert "balanced  " not in out
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("argv, says", [
     (["--set", "experiment.stop=2"], "the experiment has no key 'stop'"),
     (["--set", "plant.m1=heavy"], "the value must be a number"),
@@ -112,6 +119,7 @@ def test_command_line_mistakes_are_one_line_before_the_run(capsys, argv, says):
     assert says in one_line(err)
 
 
+@pytest.mark.fast
 def test_an_output_path_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
     """Before: a FileExistsError traceback after the whole run, and the result lost."""
     blocker = tmp_path / "results"
@@ -123,6 +131,7 @@ def test_an_output_path_that_is_a_file_is_refused_before_the_run(tmp_path, capsy
     assert blocker.read_text() == "mine"
 
 
+@pytest.mark.fmu
 def test_results_are_kept_elsewhere_when_writing_them_fails(tmp_path, monkeypatch, capsys):
     """A full disk while the results are written (ENOSPC from the CSV writer): the run's record is written to a new
     folder of the temporary directory, and the one-line message names both folders."""
@@ -156,6 +165,7 @@ def run_folder(tmp_path_factory):
     return out
 
 
+@pytest.mark.fmu
 def test_animate_refuses_what_is_not_a_time_series(run_folder, tmp_path, capsys):
     """Before: IndexError on a 1-point result, ValueError on a file that is not a time series."""
     with open(run_folder / "timeseries.csv") as f:
@@ -170,6 +180,7 @@ def test_animate_refuses_what_is_not_a_time_series(run_folder, tmp_path, capsys)
     assert not (tmp_path / "a.gif").exists()
 
 
+@pytest.mark.fmu
 def test_animate_draws_non_finite_angles_as_gaps(run_folder, tmp_path, capsys):
     """Before: `math domain error` on an infinite angle."""
     with open(run_folder / "timeseries.csv") as f:
@@ -184,6 +195,7 @@ def test_animate_draws_non_finite_angles_as_gaps(run_folder, tmp_path, capsys):
     assert code == EXIT_OK and (tmp_path / "b.gif").stat().st_size > 0
 
 
+@pytest.mark.fast
 def test_every_error_the_package_reports_is_a_pendubot_error():
     from pendubot.build.native_proxy import ProxyError
     from pendubot.cosim.master import SimulationError
@@ -197,6 +209,7 @@ def test_every_error_the_package_reports_is_a_pendubot_error():
     assert SimulationError.exit_code == EXIT_RUN_FAILED and ScenarioError.exit_code == EXIT_INPUT
 
 
+@pytest.mark.fmu
 def test_the_command_prints_one_line_and_no_traceback_in_a_real_process(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
@@ -206,6 +219,7 @@ def test_the_command_prints_one_line_and_no_traceback_in_a_real_process(tmp_path
     assert one_line(done.stderr).startswith("pendubot run: the output folder")
 
 
+@pytest.mark.fmu
 def test_the_harness_reports_mistakes_as_pendubot_errors(tmp_path):
     """FmuHarness's refusals (an unknown variable, a second step size) are PendubotErrors that still are the
     KeyError and ValueError they were, with a message that lists what there is."""
@@ -222,6 +236,7 @@ def test_the_harness_reports_mistakes_as_pendubot_errors(tmp_path):
             fmu.step(0.02)
 
 
+@pytest.mark.fast
 def test_export_ssp_refuses_a_folder_or_a_blocked_path_before_it_packs(tmp_path, capsys):
     """Before: `'<out>.tmp' '<out>': Is a directory`, naming a temporary file the user never gave."""
     (tmp_path / "file").write_text("")

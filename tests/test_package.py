@@ -26,6 +26,8 @@ from pendubot import ROOT, SCENARIO_DIR, shipped
 from pendubot.build.bundle import FMU_SOURCES, bundled_files
 from pendubot.build.native_proxy import PREBUILT_PROXY
 
+pytestmark = pytest.mark.fmu
+
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):

@@ -1,7 +1,10 @@
 """The FmuHarness example in README.md runs as written (against the committed fmus/)."""
 import re
 
+import pytest
 from pendubot import FMU_DIR, ROOT
+
+pytestmark = pytest.mark.fmu
 
 
 def test_readme_harness_example_runs(monkeypatch):

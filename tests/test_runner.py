@@ -19,6 +19,8 @@ from pendubot.design.lqg import lqr_gain, linear_model
 from pendubot.run.runner import run_scenario
 from pendubot.sources import dynamics as dyn
 
+pytestmark = pytest.mark.fmu
+
 H = 0.01
 STEPS = 400
 

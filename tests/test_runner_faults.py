@@ -15,6 +15,8 @@ from pendubot.run.runner import run_scenario
 
 from observers import AtStep, run_with_observer
 
+pytestmark = pytest.mark.fmu
+
 LQG = ROOT / "scenarios" / "lqg.toml"
 
 

@@ -28,6 +28,8 @@ from pendubot.design.block import designed_values
 
 from observers import AtStep, run_with_observer
 
+pytestmark = pytest.mark.fmu
+
 LQG = ROOT / "scenarios" / "lqg.toml"
 TRIES = 20
 STOP_S = 300.0                      # 30000 steps: a run that is not interrupted takes far longer than a try

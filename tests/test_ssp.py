@@ -29,6 +29,8 @@ from pendubot.interop.ssp_format import NSMAP, PARAMETER_SET_NAME, PB_ANNOTATION
 from pendubot.interop.ssp_import import import_ssp
 from pendubot.run.runner import run_scenario
 
+pytestmark = pytest.mark.fmu
+
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ("lqr_nominal", "lqr_noisy", "lqg", "lqg_torque_disturbance")
 QUIET = dict(warn=lambda message: None)

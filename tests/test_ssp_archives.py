@@ -36,6 +36,8 @@ from pendubot.interop.ssp_format import NSMAP, PB_NS
 from pendubot.interop.ssp_import import import_ssp
 from pendubot.run.runner import run_scenario
 
+pytestmark = pytest.mark.fmu
+
 ROOT = Path(__file__).resolve().parent.parent
 SSD = "SystemStructure.ssd"
 QUIET = dict(warn=lambda message: None)

@@ -18,6 +18,8 @@ from pendubot import ROOT
 from pendubot import sweep as sw
 from pendubot.run import runner
 
+pytestmark = pytest.mark.fmu
+
 SCENARIOS = ROOT / "scenarios"
 DETERMINISTIC = lambda table: table.drop_columns([c for c in sw.NONDETERMINISTIC_COLUMNS if c in table.column_names])
 

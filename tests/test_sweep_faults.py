@@ -16,6 +16,8 @@ from pendubot import sweep as sw
 from pendubot.errors import EnvironmentFault
 from pendubot.run.outcome import Outcome, judge
 
+pytestmark = pytest.mark.fmu
+
 SMALL = f"""
 title = "small"
 base = ["{ROOT / 'scenarios' / 'lqr_noisy.toml'}", "{ROOT / 'scenarios' / 'lqg.toml'}"]

@@ -14,7 +14,8 @@ import pytest
 
 from pendubot import ROOT
 
-pytestmark = pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process tree from /proc")
+pytestmark = [pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process tree from /proc"),
+              pytest.mark.fmu]
 
 PENDUBOT = Path(sys.executable).with_name("pendubot")
 LONG = f"""

@@ -10,6 +10,8 @@ import pytest
 
 from pendubot import ROOT
 
+pytestmark = pytest.mark.fmu
+
 SWEEP = f"""
 title = "script"
 base = ["{ROOT / 'scenarios' / 'lqr_noisy.toml'}", "{ROOT / 'scenarios' / 'lqg.toml'}"]

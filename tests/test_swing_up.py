@@ -29,6 +29,7 @@ RNG = np.random.default_rng(14)
 STATES = [tuple(v) for v in RNG.uniform([-4, -4, -3, -3], [4, 4, 3, 3], (20, 4))]   # (q1, q2, qd1, qd2)
 
 
+@pytest.mark.fast
 def test_wrapped_angles_lie_in_minus_pi_to_pi_and_keep_the_angle():
     angles = np.array([0.0, 1.0, -1.0, math.pi, -math.pi, 7.0, -7.0, 100.0, 1e6])
     w = wrapped(angles)
@@ -41,6 +42,7 @@ def test_wrapped_angles_lie_in_minus_pi_to_pi_and_keep_the_angle():
     assert deviation(math.pi / 2 + 0.01, 2 * math.pi - 0.02, 0.0, 0.0, wrap=True) == pytest.approx((0.01, 0, -0.02, 0))
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("s", STATES[:8])
 @pytest.mark.parametrize("v", [-20.0, 0.0, 3.0])
 def test_the_linearizing_torque_gives_link_1_the_commanded_acceleration(s, v):
@@ -48,6 +50,7 @@ def test_the_linearizing_torque_gives_link_1_the_commanded_acceleration(s, v):
     assert dyn.accelerations(P, s, tau)[0] == pytest.approx(v, abs=1e-9 * (1 + abs(tau)))
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("s", STATES[:8])
 def test_link_2_energy_rate_is_link_1_velocity_times_g(s):
     # along the free motion (no torque, no friction) dE2/dt by a central difference of RK4 steps of 1e-5 s
@@ -60,6 +63,7 @@ def test_link_2_energy_rate_is_link_1_velocity_times_g(s):
     assert rate == pytest.approx(s[2] * g, rel=1e-6, abs=1e-8)
 
 
+@pytest.mark.fast
 def test_link_2_energy_with_link_1_at_rest_is_its_own_energy():
     q1, q2, qd2 = 0.3, 1.1, -0.7
     energy, _ = su.link2_energy(P, (q1, q2, 0.0, qd2))
@@ -68,6 +72,7 @@ def test_link_2_energy_with_link_1_at_rest_is_its_own_energy():
     assert su.link2_energy(P, (math.pi / 2, 0.0, 0.0, 0.0))[0] == pytest.approx(su.upright_link2_energy(P))
 
 
+@pytest.mark.fast
 def test_the_torque_is_clipped_and_arrays_give_the_floats_bits():
     torques = [su.swing_up_torque(P, s, su.DEFAULT_GAINS, 0.2) for s in STATES]
     assert max(abs(t) for t in torques) == 0.2                      # some states need more than 0.2 N.m
@@ -82,6 +87,7 @@ P_PAPER, LEVEL, RELEASE = modes.PAPER_LQR_P, modes.CATCH_LEVEL, modes.RELEASE_AN
 UP = math.pi / 2
 
 
+@pytest.mark.fast
 def test_the_default_p_is_the_papers_lqr_riccati_solution():
     from pendubot.design import lqg
     A, B = lqg.linear_model(P)
@@ -90,6 +96,7 @@ def test_the_default_p_is_the_papers_lqr_riccati_solution():
     np.testing.assert_allclose(K.ravel(), [-59.8531, -38.7811, -59.8290, -37.1507], atol=6e-5)   # the paper's K
 
 
+@pytest.mark.fast
 def test_the_cost_to_go_is_the_quadratic_form_of_the_wrapped_deviation():
     x = np.array([0.01, -0.02, 0.005, 0.03])                 # [q1 - pi/2, qd1, q2, qd2]
     s = (UP + x[0] + 2 * math.pi, x[2] - 2 * math.pi, x[1], x[3])   # turned over once each
@@ -104,6 +111,7 @@ def on_level(direction, level):
     return (UP + x[0], x[2], x[1], x[3])
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("mode, s, expected", [
     (modes.SWING_UP, on_level([0, 0, 1, 0.5], 0.9 * LEVEL), modes.BALANCE),       # inside the catch region
     (modes.SWING_UP, on_level([0, 0, 1, 0.5], 1.1 * LEVEL), modes.SWING_UP),      # just outside
@@ -119,6 +127,7 @@ def test_next_mode(mode, s, expected):
     assert modes.next_mode(mode, s, P_PAPER, LEVEL, RELEASE) == expected
 
 
+@pytest.mark.fast
 def test_a_state_on_the_catch_edge_does_not_chatter():
     # a state that moves in and out of the catch region: once balancing, only release_angle ends it
     mode = modes.SWING_UP
@@ -130,6 +139,7 @@ def test_a_state_on_the_catch_edge_does_not_chatter():
     assert sum(a != b for a, b in zip(history, history[1:])) == 1
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("changes, words", [
     (dict(level=0.0), ["catch_level = 0.0 must be a positive number"]),
     (dict(release=math.nan), ["release_angle = nan"]),
@@ -154,6 +164,7 @@ def swing_up():
     return result
 
 
+@pytest.mark.fmu
 def test_it_swings_up_and_the_lqr_holds_it(swing_up):
     t, sig = swing_up.time, swing_up.signals
     last = t >= t[-1] - 2.0
@@ -164,6 +175,7 @@ def test_it_swings_up_and_the_lqr_holds_it(swing_up):
     assert 10.0 < swing_up.metrics["time_to_balance"] < t[-1] - 2.0
 
 
+@pytest.mark.fmu
 def test_the_torque_and_energy_stay_within_their_limits(swing_up):
     sig = swing_up.signals
     assert np.max(np.abs(sig["supervisor.tau"])) <= 1.0          # the plant's tau_max: nothing is clipped there
@@ -175,6 +187,7 @@ def test_the_torque_and_energy_stay_within_their_limits(swing_up):
     np.testing.assert_allclose(sig["swing_up.energy_error"], su.upright_link2_energy(P) - e2, rtol=0, atol=1e-12)
 
 
+@pytest.mark.fmu
 def test_the_handover_happens_inside_the_catch_region(swing_up):
     sig = swing_up.signals
     k = int(np.argmax(sig["supervisor.mode"] == modes.BALANCE))

@@ -36,6 +36,7 @@ def reap_in(tmp):
                    env={**os.environ, "TMPDIR": str(tmp)}, timeout=120)
 
 
+@pytest.mark.fast
 def test_a_killed_process_s_folder_goes_and_a_live_one_s_stays(tmp_path):
     killed, alive = start(HOLD, tmp_path), start(HOLD, tmp_path)
     try:
@@ -54,6 +55,7 @@ def test_a_killed_process_s_folder_goes_and_a_live_one_s_stays(tmp_path):
     assert folders(tmp_path) == []
 
 
+@pytest.mark.fmu
 def test_a_pendubot_run_killed_mid_run_leaves_nothing_once_the_next_one_starts(tmp_path):
     """Before: the extracted FMUs of a `pendubot run` killed with kill -9 stayed in the temporary directory for
     good (about 1 MB per FMU)."""
@@ -75,6 +77,7 @@ def test_a_pendubot_run_killed_mid_run_leaves_nothing_once_the_next_one_starts(t
     assert folders(tmp_path) == []
 
 
+@pytest.mark.fast
 def test_release_leaves_the_folder_to_a_later_process(tmp_path, monkeypatch):
     monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
     folder = tempdirs.mkdtemp("released", remove_at_exit=False)

@@ -9,6 +9,8 @@ from pendubot import DATA_ROOT
 from pendubot.cosim import schema
 from pendubot.cosim.toml_file import TomlFile, key_lines, key_name
 
+pytestmark = pytest.mark.fast
+
 DOCUMENT = """\
 # step_s in a comment comes first
 title = "t"
