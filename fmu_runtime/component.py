@@ -70,7 +70,7 @@ def integer(name, start, causality, text, variability=None, minimum=None, maximu
     name : str
         The variable's name in the model description.
     start : int
-        Its start value, in its unit.
+        Its start value.
     causality : str
         "input", "output" or "parameter".
     text : str
