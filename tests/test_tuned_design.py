@@ -130,7 +130,7 @@ def samples(tmp_path_factory):
 
 SLOW = (pytest.mark.slow, pytest.mark.once)   # numbers of the batch engine: the same on every CI Python
 EACH_SAMPLE = pytest.mark.parametrize("name", [pytest.param("noise", marks=SLOW),
-                                                pytest.param("mass_errors", marks=pytest.mark.slow)])   # minutes
+                                                pytest.param("mass_errors", marks=pytest.mark.fmu)])
 
 
 @EACH_SAMPLE
