@@ -1,3 +1,3 @@
-"""What runs inside every FMU besides its own modules: the guarded pythonfmu slave base (guarded_slave.py).
-Standard library and pythonfmu only. The build bundles guarded_slave.py into each FMU's package as runtime.py;
-plant_src/runtime.py and controller_src/runtime.py stand in for that copy when the adapters are imported here."""
+"""What runs inside every FMU besides its own component and modules: the component vocabulary (component.py) and
+the guarded pythonfmu slave with the one adapter made from a component (guarded_slave.py). Standard library, and
+pythonfmu in guarded_slave.py only. The build bundles both, unchanged, into each FMU's package."""

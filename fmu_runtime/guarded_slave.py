@@ -1,5 +1,5 @@
-"""Guarded base class for our pythonfmu slaves. Each FMU bundles this file, unchanged, as `runtime.py` in its own
-package (pendubot/build/), where its adapter imports it from (`from .runtime import ...`).
+"""Guarded base class for our pythonfmu slaves, and the one adapter of every FMU (ComponentSlave, slave_class).
+Each FMU bundles this file, unchanged, as fmu_runtime/guarded_slave.py in its own package (pendubot.build.bundle).
 
 Runtime code: standard library and the pythonfmu copy inside the FMU only.
 
