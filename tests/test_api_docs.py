@@ -422,14 +422,14 @@ def test_the_check_fails_for_an_undocumented_parameter():
         return a
 
     assert problems("f", f) == ["parameters not documented: flag", "Raises does not list PendubotError"]
-    documented = f.__doc__
+    documented = inspect.cleandoc(f.__doc__) + "\n"   # the compiler of Python 3.13 and later dedents docstrings itself
     f.__doc__ = documented.replace("[seconds]", "")
     assert "parameter step_s does not say it is in seconds" in problems("f", f)
     f.__doc__ = documented.replace("Returns", "Result")
     assert problems("f", f) == ["the dashes under 'Result' are not as long as it"]
-    f.__doc__ = documented.replace("Returns\n        -------\n        float\n", "")
+    f.__doc__ = documented.replace("Returns\n-------\nfloat\n", "")
     assert "it returns a value, and there is no Returns section" in problems("f", f)
-    f.__doc__ = documented + "\n        Raises\n        ------\n        NoSuchError\n            Never.\n"
+    f.__doc__ = documented + "\nRaises\n------\nNoSuchError\n    Never.\n"
     assert "Raises lists NoSuchError, which is no exception class it can reach" in problems("f", f)
-    f.__doc__ = documented.replace("        a : float\n", "        a\n")
+    f.__doc__ = documented.replace("a : float\n", "a\n", 1)
     assert "parameter a has no type (`name : type`)" in problems("f", f)
