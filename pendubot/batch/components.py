@@ -64,21 +64,20 @@ class SeededNormals:
     run's seed as the FMU's generator makes them (pendubot.batch.normals), handed out one step at a time."""
 
     def __init__(self, seeds, runs, draws):
-        seeds = [int(s) for s in seeds] if isinstance(seeds, np.ndarray) else [int(seeds)] * runs
-        by_seed = {}
-        for seed in seeds:   # runs with the same seed have the same draws
-            if seed not in by_seed:
-                by_seed[seed] = standard_normals(seed, NOISE_CHANNELS * draws).reshape(draws, NOISE_CHANNELS)
-        self.z = np.ascontiguousarray(np.stack([by_seed[s] for s in seeds], axis=-1))   # z[j, i, r]
-        self.drawn = 0
+        self.seeds = [int(s) for s in seeds] if isinstance(seeds, np.ndarray) else [int(seeds)] * runs
+        self.draws, self.z, self.drawn = draws, None, 0
 
     def standard_normals(self, count):
+        """The next `count` standard normals of every run (count: the component's channels, the same each step)."""
+        if self.z is None:   # every draw of the run at once, made on the first call, when count is known
+            by_seed = {}
+            for seed in self.seeds:   # runs with the same seed have the same draws
+                if seed not in by_seed:
+                    by_seed[seed] = standard_normals(seed, count * self.draws).reshape(self.draws, count)
+            self.z = np.ascontiguousarray(np.stack([by_seed[s] for s in self.seeds], axis=-1))   # z[j, i, r]
         z = self.z[self.drawn]
         self.drawn += 1
         return [z[i] for i in range(count)]
-
-
-NOISE_CHANNELS = 4
 
 
 class BatchComponent:
